@@ -89,6 +89,40 @@ def build_com_command(data: Path | None, variant: str, norm: str, split: str, ou
                f"-> {result.paths.prefix}.{{npy,labels.txt,pt,parquet,manifest.json,png}}")
 
 
+@vnla.command("gen-tasks")
+@data_option
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed (each house derives its own from it).")
+@click.option("--kinds", default="asknav,noroom", show_default=True, help="Comma-separated: asknav, noroom.")
+@click.option("--workers", type=int, default=None, help="Parallel processes (default: all cores).")
+@click.option("--scale", type=float, default=None,
+              help="Fraction of VNLA's tasks per house (train 1693, val_seen 87, test_seen 88, val_unseen 500, "
+                   "test_unseen 313); default 0.25.")
+@click.option("--sizes", default=None, metavar="SPLIT=N,...",
+              help="Tasks per house for some splits, e.g. train=400,val_unseen=120 (others from --scale).")
+@click.option("--max-actions", type=int, default=25, show_default=True,
+              help="Longest teacher trajectory allowed (VNLA's max_episode_length).")
+@click.option("--min-edges", type=int, default=2, show_default=True,
+              help="Fewest shortest-path edges from the start to its nearest goal.")
+def gen_tasks_command(data: Path | None, seed: int, kinds: str, workers: int | None, scale: float | None,
+                      sizes: str | None, max_actions: int, min_edges: int) -> None:
+    """Generate the original AskNav / NoRoom datasets (five splits each) from the houses and graphs.
+
+    Writes <root>/<kind>/<kind>_{train,val_seen,val_unseen,test_seen,test_unseen}.json plus
+    <kind>_stats.{csv,md} and <kind>_manifest.json, all together, and prints the statistics.
+    """
+    from vnla_tools.tasks.original import DEFAULT_SCALE, TaskRules, generate_original_tasks, parse_sizes
+
+    root = root_of(data)
+    per_house = parse_sizes(sizes, DEFAULT_SCALE if scale is None else scale)
+    result = generate_original_tasks(
+        root, seed=seed, kinds=[k.strip() for k in kinds.split(",") if k.strip()], tasks_per_house=per_house,
+        rules=TaskRules(max_actions=max_actions, min_edges=min_edges), workers=workers,
+    )
+    for kind, table in result.stats.items():
+        click.echo(table)
+        click.echo(f"gen-tasks: {sum(result.counts[kind].values())} {kind} tasks -> {result.files[kind]['train'].parent}")
+
+
 # --- end of commands ---
 
 
