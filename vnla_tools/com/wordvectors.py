@@ -44,7 +44,7 @@ def load_package_glove() -> KeyedVectors:
         raise DataError(
             f"embedding rows ({vectors.shape[0]}) do not match index words ({len(words)})", path=emb_path
         )
-    kv = KeyedVectors(vector_size=vectors.shape[1], count=len(words), dtype=np.float32)
+    kv = KeyedVectors(vector_size=vectors.shape[1], dtype=np.float32)
     kv.add_vectors(words, vectors.astype(np.float32, copy=False))
     return kv
 
@@ -55,30 +55,35 @@ def load_text_glove(path: str | Path) -> KeyedVectors:
     path = Path(path)
     if not path.is_file():
         raise DataError("GloVe file not found", path=path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError:
+        raise DataError("GloVe file is not UTF-8 text", path=path) from None
     words: list[str] = []
     rows: list[np.ndarray] = []
+    seen: set[str] = set()
     dim: int | None = None
-    with path.open(encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
-            tokens = line.rstrip("\n").rstrip(" ").split(" ")
-            if number == 1 and len(tokens) == 2 and all(t.isdigit() for t in tokens):
-                continue
-            if not line.strip():
-                continue
-            if dim is None:
-                dim = len(tokens) - 1
-                if dim < 1:
-                    raise DataError("expected a word followed by vector components", path=path, line=number)
-            if len(tokens) != dim + 1:
-                raise DataError(f"expected {dim} vector components, got {len(tokens) - 1}", path=path, line=number)
-            try:
-                rows.append(np.asarray(tokens[1:], dtype=np.float32))
-            except ValueError:
-                raise DataError("vector component is not a number", path=path, line=number) from None
-            words.append(tokens[0])
+    for number, line in enumerate(lines, start=1):
+        tokens = line.rstrip(" ").split(" ")
+        if (number == 1 and len(tokens) == 2 and all(t.isdigit() for t in tokens)) or not line.strip():
+            continue
+        if dim is None:
+            dim = len(tokens) - 1
+            if dim < 1:
+                raise DataError("expected a word followed by vector components", path=path, line=number)
+        if len(tokens) != dim + 1:
+            raise DataError(f"expected {dim} vector components, got {len(tokens) - 1}", path=path, line=number)
+        try:
+            rows.append(np.asarray(tokens[1:], dtype=np.float32))
+        except ValueError:
+            raise DataError("vector component is not a number", path=path, line=number) from None
+        if tokens[0] in seen:
+            raise DataError(f"word {tokens[0]!r} appears twice", path=path, line=number)
+        seen.add(tokens[0])
+        words.append(tokens[0])
     if dim is None:
         raise DataError("GloVe file holds no vectors", path=path)
-    kv = KeyedVectors(vector_size=dim, count=len(words), dtype=np.float32)
+    kv = KeyedVectors(vector_size=dim, dtype=np.float32)
     kv.add_vectors(words, np.stack(rows))
     return kv
 
