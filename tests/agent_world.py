@@ -1,0 +1,30 @@
+"""A tiny hand-made navigation world for the agent tests (no generated data needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vnla_tools.io.connectivity import NavGraph, all_pairs
+
+
+def corridor_graph(n: int = 8, spacing: float = 1.5, scan: str = "corridor") -> NavGraph:
+    """n viewpoints on the +y axis, each linked to its neighbours (ids v0..v{n-1})."""
+    positions = np.zeros((n, 3))
+    positions[:, 1] = np.arange(n) * spacing
+    adjacency = np.zeros((n, n), dtype=bool)
+    idx = np.arange(n - 1)
+    adjacency[idx, idx + 1] = adjacency[idx + 1, idx] = True
+    distances, next_hop = all_pairs(positions, adjacency)
+    return NavGraph(scan, [f"v{i}" for i in range(n)], positions, np.ones(n), np.ones(n, bool), adjacency, distances, next_hop)
+
+
+class ConstantFeatures:
+    """Feature store stand-in: the feature is a one-hot of (viewpoint, view) folded into ``dim``."""
+
+    def __init__(self, dim: int = 8) -> None:
+        self.dim = dim
+
+    def features(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+        out = np.zeros((len(viewpoint_ix), self.dim), dtype=np.float32)
+        out[np.arange(len(viewpoint_ix)), (np.asarray(viewpoint_ix) * 36 + np.asarray(view_index)) % self.dim] = 1.0
+        return out

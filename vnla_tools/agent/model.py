@@ -1,0 +1,137 @@
+"""VNLA's model (model_training.md §2-§3): instruction encoder, attention decoder with coverage, ask head.
+
+All sizes come from the config. ``nav_classes`` lists the agent actions the navigation head
+predicts (6 for VNLA; append ``<first_goal>`` for multi-priority agents). ``extra_input_size``
+adds a per-step vector to the decoder LSTM input in both passes (the COM module's Output B):
+pass ``extra_module`` (an ``nn.Module`` mapping the feature [B, D] to [B, N], with ``output_size``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
+
+from vnla_tools.nav.actions import FIRST_GOAL, FORWARD
+
+NEG_INF = float("-inf")
+
+
+class Encoder(nn.Module):
+    """Embedding (padding row 0) -> dropout -> LSTM over the packed sequence -> dropout."""
+
+    def __init__(self, vocab_size: int, embed_size: int, hidden_size: int, dropout: float) -> None:
+        super().__init__()
+        self.embedding = nn.Embedding(vocab_size, embed_size, padding_idx=0)
+        self.lstm = nn.LSTM(embed_size, hidden_size, batch_first=True)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, ids: torch.Tensor, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Context [B, L, H] and pad mask [B, L] (True at ``<PAD>``), L = longest instruction."""
+        width = int(lengths.max())
+        ids = ids[:, :width]
+        emb = self.drop(self.embedding(ids))
+        packed = pack_padded_sequence(emb, lengths.cpu(), batch_first=True, enforce_sorted=False)
+        out, _ = self.lstm(packed)
+        ctx, _ = pad_packed_sequence(out, batch_first=True, total_length=width)
+        return self.drop(ctx), ids == 0
+
+
+@dataclass
+class DecoderOutput:
+    nav_logits: torch.Tensor  # [B, K]
+    nav_softmax: torch.Tensor  # [B, K]
+    ask_logits: torch.Tensor | None  # [B, 2] (pass 1 only)
+    h: torch.Tensor
+    c: torch.Tensor
+    cov: torch.Tensor | None  # new coverage (pass 2 only)
+
+
+class VNLAModel(nn.Module):
+    """Encoder + decoder step + ask head; see module docstring."""
+
+    def __init__(self, config: dict[str, Any], vocab_size: int, extra_module: nn.Module | None = None) -> None:
+        super().__init__()
+        self.extra_module = extra_module
+        self.nav_classes = list(config["nav_classes"])
+        hidden, feat, cov = config["hidden_size"], config["img_feature_size"], config["coverage_size"]
+        drop = config["dropout_ratio"]
+        self.forward_class = self.nav_classes.index(FORWARD)
+        self.encoder = Encoder(vocab_size, config["word_embed_size"], hidden, drop)
+        nav_rows = FIRST_GOAL + 1 if FIRST_GOAL in self.nav_classes else FIRST_GOAL
+        self.nav_embedding = nn.Embedding(nav_rows, config["nav_embed_size"], padding_idx=0)
+        self.ask_embedding = nn.Embedding(4, config["ask_embed_size"])
+        self.extra_input_size = int(getattr(extra_module, "output_size", config["extra_input_size"]))
+        in_size = config["nav_embed_size"] + config["ask_embed_size"] + feat + self.extra_input_size
+        self.drop = nn.Dropout(drop)
+        self.lstm = nn.LSTMCell(in_size, hidden)
+        self.cov_proj = nn.Linear(cov, hidden)
+        self.attn_in = nn.Linear(hidden, hidden, bias=False)
+        self.attn_out = nn.Linear(2 * hidden, hidden, bias=False)
+        self.cov_gru = nn.GRUCell(2 * hidden + 1, cov)
+        self.nav_head = nn.Linear(hidden, len(self.nav_classes))
+        self.budget_embedding = nn.Embedding(config["max_ask_budget"], config["budget_embed_size"])
+        ask_in = 2 * hidden + feat + len(self.nav_classes) + config["budget_embed_size"]
+        self.ask_head = nn.Sequential(
+            nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), nn.Dropout(drop), nn.Linear(config["ask_hidden_size"], 2)
+        )
+        self.detach_ask_features = not config["backprop_ask_features"]
+        self.detach_softmax = not config["backprop_softmax"]
+        self.hidden_size, self.coverage_size = hidden, cov
+
+    def encode(self, ids: torch.Tensor, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.encoder(ids, lengths)
+
+    def decode(
+        self,
+        prev_action: torch.Tensor,
+        ask: torch.Tensor,
+        feature: torch.Tensor,
+        h: torch.Tensor,
+        c: torch.Tensor,
+        ctx: torch.Tensor,
+        mask: torch.Tensor,
+        cov: torch.Tensor,
+        nav_mask: torch.Tensor,
+        budget: torch.Tensor | None = None,
+        extra: torch.Tensor | None = None,
+    ) -> DecoderOutput:
+        """One decoding pass. With ``budget`` it is pass 1 (ask head, no coverage update); else pass 2.
+
+        ``nav_mask`` [B, K] is False for classes masked to −∞ (forward without a candidate).
+        ``extra`` [B, extra_input_size] is appended to the LSTM input; when it is None and the model
+        has an ``extra_module`` (e.g. the COM module, with an ``output_size`` attribute), that module
+        computes it from ``feature`` in each pass.
+        """
+        parts = [self.nav_embedding(prev_action), self.ask_embedding(ask), feature]
+        if self.extra_input_size:
+            parts.append(self.extra_module(feature) if extra is None else extra)
+        x = self.drop(torch.cat(parts, dim=1))
+        h1, c1 = self.lstm(x, (h, c))
+        o = self.drop(h1)
+        ctx_cov = ctx + self.cov_proj(cov)
+        score = torch.bmm(ctx_cov, self.attn_in(o).unsqueeze(2)).squeeze(2)
+        alpha = F.softmax(score.masked_fill(mask, NEG_INF), dim=1)
+        attended = torch.bmm(alpha.unsqueeze(1), ctx_cov).squeeze(1)
+        h_tilde = torch.tanh(self.attn_out(torch.cat([attended, o], dim=1)))
+        logits = self.nav_head(h_tilde).masked_fill(~nav_mask, NEG_INF)
+        soft = F.softmax(logits, dim=1)
+        ask_logits = None
+        new_cov = None
+        if budget is not None:
+            soft_in = soft.detach() if self.detach_softmax else soft
+            ask_in = torch.cat([h_tilde, o, feature, soft_in, self.budget_embedding(budget)], dim=1)
+            if self.detach_ask_features:
+                ask_in = ask_in.detach()
+            ask_logits = self.ask_head(ask_in)
+            no_budget = torch.stack([torch.zeros_like(budget, dtype=torch.bool), budget <= 0], dim=1)
+            ask_logits = ask_logits.masked_fill(no_budget, NEG_INF)
+        else:
+            b, length, _ = ctx_cov.shape
+            gru_in = torch.cat([ctx_cov, o.unsqueeze(1).expand(b, length, o.shape[1]), alpha.unsqueeze(2)], dim=2)
+            new_cov = self.cov_gru(gru_in.reshape(b * length, -1), cov.reshape(b * length, -1)).reshape(b, length, -1)
+        return DecoderOutput(logits, soft, ask_logits, h1, c1, new_cov)
