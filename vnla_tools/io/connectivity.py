@@ -97,7 +97,7 @@ def all_pairs(positions: np.ndarray, adjacency: np.ndarray) -> tuple[np.ndarray,
 
 
 def _bool_list(value: object, n: int, path: Path, item: int, key: str) -> list[bool]:
-    if not isinstance(value, list) or len(value) != n or not all(isinstance(v, bool) for v in value):
+    if not isinstance(value, list) or len(value) != n or not set(map(type, value)) <= {bool}:
         raise DataError(f"viewpoint {item}: expected a list of {n} booleans", path=path, field=key)
     return value
 
