@@ -50,15 +50,15 @@ def snap_elevation_level(elevations: np.ndarray) -> np.ndarray:
 
 
 def _view_after_table() -> np.ndarray:
-    """[36 * 9] view index after a turn/look: entry vi*9 + 3*(sign dh + 1) + (sign de + 1)."""
+    """[36, 3, 3] view index after a turn/look, indexed by (view, sign dh, sign de); sign -1 wraps to slot 2."""
     table = np.zeros((NUM_VIEWS, 3, 3), dtype=np.intp)
     for vi in range(NUM_VIEWS):
         step, level = vi % HEADING_COUNT, vi // HEADING_COUNT
         for dh in (-1, 0, 1):
             for de in (-1, 0, 1):
                 new_level = min(max(level + de, 0), 2)
-                table[vi, dh + 1, de + 1] = (step + dh) % HEADING_COUNT + HEADING_COUNT * new_level
-    return table.ravel()
+                table[vi, dh, de] = (step + dh) % HEADING_COUNT + HEADING_COUNT * new_level
+    return table
 
 
 def _scan_view_lists(positions: np.ndarray, adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -102,6 +102,21 @@ def _scan_view_lists(positions: np.ndarray, adjacency: np.ndarray) -> tuple[np.n
     return ix, rel, count + 1
 
 
+def _record_words(k: int) -> int:
+    """32-bit words per view record: 4 * K data words plus the K mask bytes rounded up to words."""
+    return 4 * k + (k + 3) // 4
+
+
+def _records(words: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Pack [R, 4, K] int32 words and an [R, K] bool mask into R void records."""
+    rows, _, k = words.shape
+    size = 4 * _record_words(k)
+    raw = np.zeros((rows, size), dtype=np.uint8)
+    raw[:, : 16 * k] = words.reshape(rows, 4 * k).view(np.uint8)
+    raw[:, 16 * k : 17 * k] = mask
+    return raw.view(np.dtype((np.void, size))).ravel()
+
+
 @dataclass(frozen=True, eq=False)
 class NavTables:
     """Per-scan data stacked into global arrays once; shared (read-only) by every simulator copy.
@@ -119,11 +134,11 @@ class NavTables:
     positions32: np.ndarray  # [N, 3] float32 simulator positions
     included: np.ndarray  # [N] bool
     K: int
-    view_ix: np.ndarray  # [N * 36, K] viewpoint_ix, -1 padded
-    view_mask: np.ndarray  # [N * 36, K] bool
-    view_rel: np.ndarray  # [3, N * 36, K] rel heading / elevation / distance
+    # One record per view-table row, gathered in one go: 4 x K 32-bit words = viewpoint_ix (int32,
+    # -1 padded), then rel heading, rel elevation, rel distance (float32, 0 padded); then K mask bytes.
+    view_record: np.ndarray  # [N * 36] void records
     view_count: np.ndarray  # [N * 36]
-    view_after: np.ndarray  # [36 * 9]
+    view_after: np.ndarray  # [36, 3, 3]
     view_heading: np.ndarray  # [36]
     view_elevation: np.ndarray  # [36]
     pair_base: np.ndarray  # [N]
@@ -154,7 +169,10 @@ class NavTables:
         local_ix = np.arange(total, dtype=np.intp) - offset[scan_of]
         positions = np.concatenate([graphs[s].positions for s in scans]).astype(np.float64)
         view = np.arange(NUM_VIEWS)
-        view_ix = view_ix.reshape(total * NUM_VIEWS, k)
+        rows = total * NUM_VIEWS
+        words = np.empty((rows, 4, k), dtype=np.int32)
+        words[:, 0] = view_ix.reshape(rows, k)
+        words[:, 1:] = view_rel.reshape(3, rows, k).transpose(1, 0, 2).astype(np.float32).view(np.int32)
         return cls(
             scans=scans,
             graphs=dict(graphs),
@@ -165,9 +183,7 @@ class NavTables:
             positions32=positions.astype(np.float32),
             included=np.concatenate([graphs[s].included for s in scans]),
             K=k,
-            view_ix=view_ix,
-            view_mask=view_ix >= 0,
-            view_rel=view_rel.reshape(3, total * NUM_VIEWS, k),
+            view_record=_records(words, view_ix.reshape(rows, k) >= 0),
             view_count=view_count.ravel(),
             view_after=_view_after_table(),
             view_heading=(view % HEADING_COUNT) * HEADING_INCREMENT,
@@ -185,7 +201,8 @@ class BatchSimulator:
         self.tables = graphs if isinstance(graphs, NavTables) else NavTables.build(graphs)
         self.scans = self.tables.scans
         self._scan_index = {s: i for i, s in enumerate(self.scans)}
-        self._set_batch(np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
+        empty = np.zeros(0, dtype=np.intp)
+        self._set_batch(empty, empty, empty)
 
     @property
     def K(self) -> int:
@@ -265,45 +282,81 @@ class BatchSimulator:
 
     def _set_batch(self, global_ix: np.ndarray, view_index: np.ndarray, step: np.ndarray) -> None:
         t = self.tables
-        self.global_ix = global_ix
         self.scan_ix = t.scan_of[global_ix]
         self.scan_base = t.scan_offset[self.scan_ix]
-        self._row_base = np.arange(len(global_ix), dtype=np.intp) * t.K
+        self._record_width = _record_words(t.K)
+        self._word_base = np.arange(len(global_ix), dtype=np.intp) * self._record_width
+        self._action_shape = (len(global_ix), 3)
         self.step = step
-        self._refresh(global_ix, view_index)
+        self._refresh(global_ix, view_index, t.local_ix[global_ix])
 
-    def _refresh(self, global_ix: np.ndarray, view_index: np.ndarray) -> None:
+    def _refresh(self, global_ix: np.ndarray, view_index: np.ndarray, viewpoint_ix: np.ndarray) -> None:
+        """Set the pose arrays and gather the navigable records of (global_ix, view_index)."""
         t = self.tables
         row = global_ix * NUM_VIEWS + view_index
+        self._words = t.view_record[row].view(np.int32)
         self.global_ix = global_ix
+        self.viewpoint_ix = viewpoint_ix
         self.view_index = view_index
-        self.viewpoint_ix = t.local_ix[global_ix]
         self.heading = t.view_heading[view_index]
         self.elevation = t.view_elevation[view_index]
-        self.nav_ix = t.view_ix[row]
-        self.nav_mask = t.view_mask[row]
         self.nav_count = t.view_count[row]
-        rel = t.view_rel[:, row]
-        self.nav_rel_heading, self.nav_rel_elevation, self.nav_rel_distance = rel[0], rel[1], rel[2]
+
+    # The navigable arrays are views into the per-episode records gathered by the last step.
+
+    @property
+    def nav_ix(self) -> np.ndarray:
+        """[B, K] int32 viewpoint_ix of the navigable list, -1 padded; column 0 = current viewpoint."""
+        return self._words.reshape(len(self.global_ix), self._record_width)[:, : self.tables.K]
+
+    def _rel(self, part: int) -> np.ndarray:
+        k = self.tables.K
+        return self._words.view(np.float32).reshape(len(self.global_ix), self._record_width)[:, part * k : (part + 1) * k]
+
+    @property
+    def nav_rel_heading(self) -> np.ndarray:
+        """[B, K] float32 heading of each candidate relative to the camera, positive to the right."""
+        return self._rel(1)
+
+    @property
+    def nav_rel_elevation(self) -> np.ndarray:
+        """[B, K] float32 elevation of each candidate relative to the camera."""
+        return self._rel(2)
+
+    @property
+    def nav_rel_distance(self) -> np.ndarray:
+        """[B, K] float32 3-D distance to each candidate."""
+        return self._rel(3)
+
+    @property
+    def nav_mask(self) -> np.ndarray:
+        """[B, K] bool, True for the ``nav_count`` real entries."""
+        k = self.tables.K
+        return self._words.view(np.bool_).reshape(len(self.global_ix), 4 * self._record_width)[:, 16 * k : 17 * k]
 
     # --- stepping -------------------------------------------------------------------------
 
     def make_actions(self, actions: np.ndarray) -> None:
-        """MatterSim ``makeAction`` for the whole batch: ``actions`` [B, 3] = (index, dh, de)."""
-        a = np.asarray(actions)
-        if a.shape != (len(self.global_ix), 3):
-            raise DataError(f"actions must have shape ({len(self.global_ix)}, 3), got {a.shape}", field="actions")
-        index = a[:, 0]
-        bad = (index < 0) | (index >= self.nav_count)
-        if bad.any():
-            self._raise_bad_index(np.flatnonzero(bad), index)
-        t = self.tables
-        g = self.scan_base + self.nav_ix.ravel()[self._row_base + index]
-        code = self.view_index * 9 + 4 + 3 * np.sign(a[:, 1]) + np.sign(a[:, 2])
-        self.step = self.step + 1
-        self._refresh(g, t.view_after[code])
+        """MatterSim ``makeAction`` for the whole batch: ``actions`` [B, 3] = (index, dh, de).
 
-    def _raise_bad_index(self, bad: np.ndarray, index: np.ndarray) -> None:
+        Only the sign of the deltas matters; an index outside the navigable list is a DataError
+        naming the episode(s), and then no episode moves.
+        """
+        a = actions if type(actions) is np.ndarray and actions.dtype == np.int64 else np.asarray(actions, dtype=np.int64)
+        if a.shape != self._action_shape:
+            raise DataError(f"actions must have shape {self._action_shape}, got {a.shape}", field="actions")
+        index = a[:, 0]
+        # One unsigned comparison rejects both negative and too-large indices.
+        if np.count_nonzero(index.view(np.uint64) >= self.nav_count.view(np.uint64)):
+            self._raise_bad_index(index)
+        local = self._words[self._word_base + index]
+        sign = np.sign(a)
+        view = self.tables.view_after[self.view_index, sign[:, 1], sign[:, 2]]
+        self.step = self.step + 1
+        self._refresh(self.scan_base + local, view, local)
+
+    def _raise_bad_index(self, index: np.ndarray) -> None:
+        bad = np.flatnonzero((index < 0) | (index >= self.nav_count))
         parts = [f"episode {b}: navigable index {int(index[b])} not in 0..{int(self.nav_count[b]) - 1}" for b in bad[:5]]
         more = f" (and {len(bad) - 5} more)" if len(bad) > 5 else ""
         raise DataError("invalid action: " + "; ".join(parts) + more, field="actions")
@@ -312,29 +365,22 @@ class BatchSimulator:
 
     def states(self) -> list[dict]:
         """Per-episode MatterSim-style states built from the arrays (slow path, for inspection/IO)."""
-        t = self.tables
+        graphs = self.tables.graphs
+        nav = zip(self.nav_ix.tolist(), self.nav_rel_heading.tolist(), self.nav_rel_elevation.tolist(), self.nav_rel_distance.tolist())
         out = []
-        for b in range(len(self.global_ix)):
-            ids = t.graphs[self.scans[self.scan_ix[b]]].ids
+        for b, (ix, rel_h, rel_e, rel_d) in enumerate(nav):
+            scan = self.scans[self.scan_ix[b]]
+            ids = graphs[scan].ids
             n = int(self.nav_count[b])
-            nav = [
-                (ids[j], float(h), float(e), float(d))
-                for j, h, e, d in zip(
-                    self.nav_ix[b, :n].tolist(),
-                    self.nav_rel_heading[b, :n],
-                    self.nav_rel_elevation[b, :n],
-                    self.nav_rel_distance[b, :n],
-                )
-            ]
             out.append(
                 {
-                    "scan": self.scans[self.scan_ix[b]],
+                    "scan": scan,
                     "viewpoint": ids[self.viewpoint_ix[b]],
                     "view_index": int(self.view_index[b]),
                     "heading": float(self.heading[b]),
                     "elevation": float(self.elevation[b]),
                     "step": int(self.step[b]),
-                    "navigable": nav,
+                    "navigable": [(ids[j], h, e, d) for j, h, e, d in zip(ix[:n], rel_h[:n], rel_e[:n], rel_d[:n])],
                 }
             )
         return out

@@ -1,0 +1,154 @@
+"""Env-steps per second of BatchSimulator's array interface vs a per-episode pure-Python simulator.
+
+Both replay the same pre-generated random valid actions (turns, looks, stays and moves to a random
+navigable index) over the real graphs, at batch sizes 1, 100 and 1000, measured in the same run.
+The baseline is the straightforward implementation: one simulator object per batch slot, each
+recomputing its navigable list (filter, atan2, sort) in Python after every action.
+
+    python benchmarks/sim_speed.py [--data DIR] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vnla_tools.io.connectivity import NavGraph, load_graphs
+from vnla_tools.io.dataroot import resolve_data_root
+from vnla_tools.nav.sim import CANDIDATE_COS, BatchSimulator
+
+INC = math.pi / 6
+
+
+class PyScan:
+    """A scan as plain Python lists: float32 positions and included unobstructed neighbours."""
+
+    def __init__(self, graph: NavGraph) -> None:
+        self.pos = [tuple(float(c) for c in p) for p in graph.positions.astype(np.float32)]
+        self.neighbours = [np.flatnonzero(row).tolist() for row in graph.adjacency]
+
+
+class PyEpisode:
+    """One MatterSim-style episode in plain Python (the baseline): its list is rebuilt every action."""
+
+    def __init__(self, scan: PyScan, viewpoint: int, heading_step: int) -> None:
+        self.pos, self.neighbours = scan.pos, scan.neighbours
+        self.vp, self.hstep, self.level, self.step = viewpoint, heading_step, 1, 0
+        self.nav = self._navigable()
+
+    def _navigable(self) -> list[tuple[int, float, float, float]]:
+        h, e = self.hstep * INC, (self.level - 1) * INC
+        cx, cy = math.sin(h), math.cos(h)
+        px, py, pz = self.pos[self.vp]
+        found = []
+        for j in self.neighbours[self.vp]:
+            qx, qy, qz = self.pos[j]
+            dx, dy, dz = qx - px, qy - py, qz - pz
+            horiz = math.hypot(dx, dy)
+            dot = dx * cx + dy * cy
+            if horiz == 0 or dot / horiz < CANDIDATE_COS:
+                continue
+            rh = math.atan2(dx * cy - dy * cx, dot)
+            re = math.atan2(dz, horiz) - e
+            found.append((math.sqrt(rh * rh + re * re), j, rh, re, math.sqrt(dx * dx + dy * dy + dz * dz)))
+        found.sort()
+        return [(self.vp, 0.0, 0.0, 0.0)] + [(j, rh, re, d) for _, j, rh, re, d in found]
+
+    def make_action(self, index: int, dh: int, de: int) -> None:
+        if not 0 <= index < len(self.nav):
+            raise ValueError("navigable index out of range")
+        self.vp = self.nav[index][0]
+        self.hstep = (self.hstep + (dh > 0) - (dh < 0)) % 12
+        self.level = min(max(self.level + (de > 0) - (de < 0), 0), 2)
+        self.step += 1
+        self.nav = self._navigable()
+
+
+def starts(graphs: dict[str, NavGraph], batch: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    scans = list(graphs)
+    scan_ix = rng.integers(len(scans), size=batch)
+    vps = np.array([rng.choice(np.flatnonzero(graphs[scans[s]].included)) for s in scan_ix])
+    return scan_ix, vps, rng.integers(12, size=batch)
+
+
+def random_actions(sim: BatchSimulator, steps: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Roll the simulator once with random valid actions and return them (replayed by both timers)."""
+    moves = np.array([[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, 0, 0]])
+    out = []
+    for _ in range(steps):
+        kind = rng.integers(6, size=sim.batch_size)
+        u = rng.random(sim.batch_size)
+        acts = moves[np.minimum(kind, 4)].copy()
+        can_move = (kind == 5) & (sim.nav_count > 1)
+        acts[can_move, 0] = 1 + (u[can_move] * (sim.nav_count[can_move] - 1)).astype(np.int64)
+        sim.make_actions(acts)
+        out.append(acts)
+    return out
+
+
+def time_array(sim: BatchSimulator, start: tuple, actions: list[np.ndarray], read: bool) -> float:
+    """Seconds to replay ``actions``; ``read`` also fetches every array attribute after each step."""
+    sim.new_episodes_ix(start[0], start[1], start[2] * INC)
+    t0 = time.perf_counter()
+    if read:
+        for a in actions:
+            sim.make_actions(a)
+            (sim.viewpoint_ix, sim.view_index, sim.heading, sim.elevation, sim.nav_ix, sim.nav_count,
+             sim.nav_mask, sim.nav_rel_heading, sim.nav_rel_elevation, sim.nav_rel_distance)
+    else:
+        for a in actions:
+            sim.make_actions(a)
+    return time.perf_counter() - t0
+
+
+def time_python(scans: list[PyScan], start: tuple, actions: list[list]) -> tuple[float, list[int]]:
+    """Seconds for the per-episode baseline to replay ``actions``, and its final viewpoints."""
+    episodes = [PyEpisode(scans[s], int(v), int(h)) for s, v, h in zip(*start)]
+    t0 = time.perf_counter()
+    for step in actions:
+        for episode, (index, dh, de) in zip(episodes, step):
+            episode.make_action(index, dh, de)
+    return time.perf_counter() - t0, [e.vp for e in episodes]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    graphs = load_graphs(resolve_data_root(args.data))
+    t0 = time.perf_counter()
+    sim = BatchSimulator(graphs)
+    print(f"{len(graphs)} scans, {sum(g.num_viewpoints for g in graphs.values())} viewpoints, K = {sim.K}; "
+          f"tables built in {time.perf_counter() - t0:.2f} s")
+    rng = np.random.default_rng(args.seed)
+    py_scans = [PyScan(graphs[s]) for s in sim.scans]
+    plan = {1: (20000, 5000), 100: (4000, 100), 1000: (1000, 20)}  # batch -> (array steps, baseline steps)
+    print(f"{'batch':>6} {'array steps/s':>14} {'+ read arrays':>14} {'python steps/s':>15} {'ratio':>7} {'ratio(read)':>12}")
+    for batch, (steps, base_steps) in plan.items():
+        start = starts(graphs, batch, rng)
+        sim.new_episodes_ix(start[0], start[1], start[2] * INC)
+        actions = random_actions(sim, steps, rng)
+        plain = [a.tolist() for a in actions[:base_steps]]
+        best = [math.inf, math.inf, math.inf]
+        for _ in range(args.repeats):  # interleaved, best of each: fairer on a shared machine
+            best[0] = min(best[0], time_array(sim, start, actions, read=False))
+            best[1] = min(best[1], time_array(sim, start, actions, read=True))
+            seconds, final = time_python(py_scans, start, plain)
+            best[2] = min(best[2], seconds)
+        sim.new_episodes_ix(start[0], start[1], start[2] * INC)
+        for a in actions[:base_steps]:
+            sim.make_actions(a)
+        if final != sim.viewpoint_ix.tolist():
+            raise SystemExit("baseline and BatchSimulator disagree")
+        fast, fast_read, slow = steps * batch / best[0], steps * batch / best[1], base_steps * batch / best[2]
+        print(f"{batch:>6} {fast:>14,.0f} {fast_read:>14,.0f} {slow:>15,.0f} {fast / slow:>6.1f}x {fast_read / slow:>11.1f}x")
+
+
+if __name__ == "__main__":
+    main()
