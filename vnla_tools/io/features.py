@@ -1,0 +1,300 @@
+"""Image-feature stores read by (scan, viewpoint index, view index) in batches, memory-mapped.
+
+Two backings share one interface (:class:`FeatureStore`):
+
+- **synthetic** (``img_features/synthetic/``, written by the world generator): per view the sparse
+  (object label, weight) list of what it sees, the room-letter index of its viewpoint and a small
+  fixed-seed noise code; projected on read to ``dim`` floats through fixed random matrices
+  (labels -> dim, room letters -> dim, noise -> dim) drawn from the store's projection seed.
+- **real** (``img_features/ResNet-152-imagenet.tsv``, formats.md §6): base64 float32 36 x 2048 per
+  viewpoint, converted once to ``ResNet-152-imagenet.npy`` (memory-mapped) plus a key list beside it.
+
+``viewpoint_ix`` is the viewpoint's list position in the scan's connectivity file; ``view_index`` is
+the simulator's viewIndex 0..35.
+"""
+
+from __future__ import annotations
+
+import abc
+import base64
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import atomic_outputs, dumps_json, write_text
+from vnla_tools.io.dataroot import DataRoot
+
+VIEWS = 36
+REAL_DIM = 2048
+REAL_TSV = "ResNet-152-imagenet.tsv"
+SYNTHETIC_DIR = "synthetic"
+MANIFEST = "manifest.json"
+SYNTHETIC_FORMAT = "vnla-synthetic-view-contents"
+SYNTHETIC_ARRAYS = ("view_indptr", "view_labels", "view_weights", "view_room", "view_noise")
+TSV_FIELDS = ("scanId", "viewpointId", "image_w", "image_h", "vfov", "features")
+
+
+class FeatureStore(abc.ABC):
+    """Common interface: ``dim``, ``features(...) -> [B, dim]`` float32, ``labels_in_view(...) -> [B, 289]``."""
+
+    dim: int
+
+    @abc.abstractmethod
+    def features(self, scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
+        """Feature rows of the views ``(scans[b], viewpoint_ix[b], view_index[b])`` as float32 ``[B, dim]``."""
+
+    @abc.abstractmethod
+    def labels_in_view(
+        self, scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_index: np.ndarray
+    ) -> np.ndarray:
+        """Whether each accepted object label is in each view, bool ``[B, 289]``."""
+
+
+def _batch(scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_index: np.ndarray):
+    names = np.asarray(scans, dtype=object).reshape(-1)
+    vp = np.asarray(viewpoint_ix, dtype=np.int64).reshape(-1)
+    view = np.asarray(view_index, dtype=np.int64).reshape(-1)
+    if not (len(names) == len(vp) == len(view)):
+        raise DataError(f"batch lengths differ: {len(names)} scans, {len(vp)} viewpoints, {len(view)} views")
+    bad = np.flatnonzero((view < 0) | (view >= VIEWS))
+    if len(bad):
+        raise DataError(f"view index {view[bad[0]]} at batch position {bad[0]} is outside 0..35", field="view_index")
+    uniq, inverse = np.unique(names.astype(str), return_inverse=True) if len(names) else (np.array([], str), np.zeros(0, np.int64))
+    return uniq, inverse, vp, view
+
+
+def _viewpoint_rows(uniq: np.ndarray, inverse: np.ndarray, vp: np.ndarray, table: dict[str, np.ndarray], what: str) -> np.ndarray:
+    """Per batch entry, ``table[scan][viewpoint_ix]`` (the first feature row of that viewpoint)."""
+    for name in uniq:
+        if name not in table:
+            raise DataError(f"unknown scan '{name}' in {what}", field="scan")
+    sizes = np.array([len(table[name]) for name in uniq], dtype=np.int64)
+    out_of_range = np.flatnonzero((vp < 0) | (vp >= sizes[inverse]))
+    if len(out_of_range):
+        k = out_of_range[0]
+        raise DataError(f"viewpoint index {vp[k]} out of range for scan {uniq[inverse[k]]}", field="viewpoint_ix")
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    flat = np.concatenate([table[name] for name in uniq]) if len(uniq) else np.zeros(0, np.int64)
+    rows = flat[starts[inverse] + vp]
+    missing = np.flatnonzero(rows < 0)
+    if len(missing):
+        k = missing[0]
+        raise DataError(f"no features for viewpoint {vp[k]} of scan {uniq[inverse[k]]} in {what}", field="viewpoint_ix")
+    return rows
+
+
+# ---------------------------------------------------------------- synthetic store
+
+
+def projection_matrices(seed: int, dim: int, num_labels: int, num_rooms: int, noise_dim: int) -> tuple[np.ndarray, ...]:
+    """The fixed random projections of a synthetic store: (labels [L, dim], rooms [R, dim], noise [N, dim])."""
+    rng = np.random.default_rng([seed, dim])
+    labels = rng.standard_normal((num_labels, dim)).astype(np.float32)
+    rooms = rng.standard_normal((num_rooms, dim)).astype(np.float32)
+    noise = (rng.standard_normal((noise_dim, dim)) / np.sqrt(noise_dim)).astype(np.float32)
+    return labels, rooms, noise
+
+
+def write_synthetic_store(
+    folder: Path,
+    scans: Sequence[str],
+    viewpoint_counts: Sequence[int],
+    indptr: Sequence[np.ndarray],
+    labels: Sequence[np.ndarray],
+    weights: Sequence[np.ndarray],
+    rooms: Sequence[np.ndarray],
+    noise: Sequence[np.ndarray],
+    manifest: dict,
+) -> None:
+    """Write a synthetic store (one entry per scan in each sequence, rows ``viewpoint * 36 + view``)."""
+    offsets, total, nnz = [], 0, 0
+    pointers = []
+    for ptr, count in zip(indptr, viewpoint_counts):
+        offsets.append(total)
+        pointers.append(ptr[:-1] + nnz)
+        total += count * VIEWS
+        nnz += int(ptr[-1])
+    arrays = {
+        "view_indptr": np.concatenate(pointers + [np.array([nnz])]).astype(np.int64),
+        "view_labels": np.concatenate(labels).astype(np.uint16),
+        "view_weights": np.concatenate(weights).astype(np.float16),
+        "view_room": np.concatenate(rooms).astype(np.uint8),
+        "view_noise": np.concatenate(noise).astype(np.float16),
+    }
+    full = dict(manifest)
+    full.update({
+        "format": SYNTHETIC_FORMAT,
+        "rows": total,
+        "scans": [{"scan": s, "offset": o, "viewpoints": int(c)} for s, o, c in zip(scans, offsets, viewpoint_counts)],
+    })
+    paths = [folder / f"{name}.npy" for name in SYNTHETIC_ARRAYS] + [folder / MANIFEST]
+    with atomic_outputs(paths) as temps:
+        for tmp, name in zip(temps, SYNTHETIC_ARRAYS):
+            with open(tmp, "wb") as handle:
+                np.save(handle, arrays[name], allow_pickle=False)
+        temps[-1].write_text(dumps_json(full), encoding="utf-8")
+
+
+class SyntheticFeatureStore(FeatureStore):
+    """Projects stored view contents to ``dim`` floats on read."""
+
+    def __init__(self, folder: Path, dim: int | None = None) -> None:
+        path = folder / MANIFEST
+        try:
+            self.manifest = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+        if self.manifest.get("format") != SYNTHETIC_FORMAT:
+            raise DataError(f"not a synthetic feature store (format must be {SYNTHETIC_FORMAT})", path=path, field="format")
+        self.dim = int(dim if dim is not None else self.manifest["default_dim"])
+        if self.dim < 1:
+            raise DataError(f"feature dim must be positive, got {self.dim}", field="dim")
+        arrays = {}
+        for name in SYNTHETIC_ARRAYS:
+            file = folder / f"{name}.npy"
+            if not file.exists():
+                raise DataError("synthetic feature array missing", path=file)
+            arrays[name] = np.load(file, mmap_mode="r")
+        self.indptr, self.labels = arrays["view_indptr"], arrays["view_labels"]
+        self.weights, self.room, self.noise = arrays["view_weights"], arrays["view_room"], arrays["view_noise"]
+        self.num_labels = int(self.manifest["num_labels"])
+        self.rows = {
+            s["scan"]: s["offset"] + VIEWS * np.arange(s["viewpoints"], dtype=np.int64) for s in self.manifest["scans"]
+        }
+        self.label_proj, self.room_proj, self.noise_proj = projection_matrices(
+            int(self.manifest["projection_seed"]), self.dim, self.num_labels,
+            int(self.manifest["num_rooms"]), int(self.manifest["noise_dim"]),
+        )
+        self.room_scale = float(self.manifest["room_scale"])
+        self.noise_scale = float(self.manifest["noise_scale"])
+
+    def _rows(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+        uniq, inverse, vp, view = _batch(scans, viewpoint_ix, view_index)
+        return _viewpoint_rows(uniq, inverse, vp, self.rows, "the synthetic feature store") + view
+
+    def _dense_labels(self, rows: np.ndarray) -> np.ndarray:
+        starts = np.asarray(self.indptr[rows])
+        counts = np.asarray(self.indptr[rows + 1]) - starts
+        owner = np.repeat(np.arange(len(rows)), counts)
+        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        flat = starts[owner] + within
+        key = owner * self.num_labels + np.asarray(self.labels[flat], dtype=np.int64)
+        dense = np.bincount(key, weights=np.asarray(self.weights[flat], dtype=np.float64), minlength=len(rows) * self.num_labels)
+        return dense.reshape(len(rows), self.num_labels).astype(np.float32)
+
+    def view_contents(self, scans, viewpoint_ix, view_index) -> tuple[np.ndarray, np.ndarray]:
+        """(``[B, 289]`` object weights, ``[B]`` room-letter index) of each view, before projection."""
+        rows = self._rows(scans, viewpoint_ix, view_index)
+        return self._dense_labels(rows), np.asarray(self.room[rows], dtype=np.int64)
+
+    def features(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+        rows = self._rows(scans, viewpoint_ix, view_index)
+        out = self._dense_labels(rows) @ self.label_proj
+        out += self.room_scale * self.room_proj[np.asarray(self.room[rows], dtype=np.int64)]
+        out += self.noise_scale * (np.asarray(self.noise[rows], dtype=np.float32) @ self.noise_proj)
+        return out
+
+    def labels_in_view(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+        return self._dense_labels(self._rows(scans, viewpoint_ix, view_index)) > 0
+
+
+# ---------------------------------------------------------------- real ResNet TSV store
+
+
+def _connectivity_ids(root: DataRoot, scan: str) -> list[str]:
+    path = root.connectivity_file(scan)
+    try:
+        items = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"unknown scan '{scan}': no connectivity file", path=path) from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+    try:
+        return [item["image_id"] for item in items]
+    except (TypeError, KeyError):
+        raise DataError("every viewpoint needs an image_id", path=path, field="image_id") from None
+
+
+def convert_tsv(tsv: Path, npy: Path, keys: Path) -> None:
+    """Convert a ResNet feature TSV to a float32 ``[rows * 36, 2048]`` .npy plus its key list (atomic)."""
+    csv.field_size_limit(sys.maxsize)
+    with open(tsv, newline="") as handle:
+        count = sum(1 for line in handle if line.strip())
+    names: list[str] = []
+    with atomic_outputs([npy, keys]) as (tmp_npy, tmp_keys):
+        out = np.lib.format.open_memmap(tmp_npy, mode="w+", dtype=np.float32, shape=(count * VIEWS, REAL_DIM))
+        with open(tsv, newline="") as handle:
+            reader = csv.reader(handle, delimiter="\t")
+            k = 0
+            for number, row in enumerate(reader, start=1):
+                if not row:
+                    continue
+                if len(row) != len(TSV_FIELDS):
+                    raise DataError(f"expected {len(TSV_FIELDS)} tab-separated fields, got {len(row)}", path=tsv, line=number)
+                try:
+                    values = np.frombuffer(base64.b64decode(row[5], validate=True), dtype="<f4")
+                except (ValueError, TypeError):
+                    raise DataError("features are not valid base64", path=tsv, line=number, field="features") from None
+                if values.size != VIEWS * REAL_DIM:
+                    raise DataError(
+                        f"expected {VIEWS}x{REAL_DIM} floats, got {values.size}", path=tsv, line=number, field="features"
+                    )
+                out[k * VIEWS:(k + 1) * VIEWS] = values.reshape(VIEWS, REAL_DIM)
+                names.append(f"{row[0]}_{row[1]}")
+                k += 1
+        out.flush()
+        del out
+        tmp_keys.write_text("\n".join(names) + "\n", encoding="utf-8")
+
+
+class RealFeatureStore(FeatureStore):
+    """VNLA's ResNet-152 features, through a memory-mapped .npy cache made once beside the TSV."""
+
+    def __init__(self, root: DataRoot, tsv: Path) -> None:
+        self.dim = REAL_DIM
+        self.root = root
+        npy = tsv.with_suffix(".npy")
+        keys = tsv.with_suffix(".keys.txt")
+        stamp = tsv.with_suffix(".cache.json")
+        signature = {"tsv_size": tsv.stat().st_size, "tsv_mtime_ns": tsv.stat().st_mtime_ns}
+        fresh = npy.exists() and keys.exists() and stamp.exists() and json.loads(stamp.read_text()) == signature
+        if not fresh:
+            convert_tsv(tsv, npy, keys)
+            write_text(stamp, dumps_json(signature))
+        self.matrix = np.load(npy, mmap_mode="r")
+        names = [k for k in keys.read_text(encoding="utf-8").split("\n") if k]
+        self.key_row = {name: i * VIEWS for i, name in enumerate(names)}
+        self.rows: dict[str, np.ndarray] = {}
+
+    def _table(self, scan: str) -> np.ndarray:
+        if scan not in self.rows:
+            ids = _connectivity_ids(self.root, scan)
+            self.rows[scan] = np.array([self.key_row.get(f"{scan}_{vp}", -1) for vp in ids], dtype=np.int64)
+        return self.rows[scan]
+
+    def features(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+        uniq, inverse, vp, view = _batch(scans, viewpoint_ix, view_index)
+        table = {name: self._table(str(name)) for name in uniq}
+        rows = _viewpoint_rows(uniq, inverse, vp, table, REAL_TSV) + view
+        return np.asarray(self.matrix[rows], dtype=np.float32)
+
+    def labels_in_view(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+        raise DataError("labels_in_view needs a synthetic feature store; real ResNet features carry no object labels")
+
+
+def open_feature_store(root: DataRoot, dim: int | None = None) -> FeatureStore:
+    """The root's synthetic store if it has one, else its real ResNet TSV (``dim`` must be None or 2048)."""
+    folder = root.features_dir / SYNTHETIC_DIR
+    if (folder / MANIFEST).exists():
+        return SyntheticFeatureStore(folder, dim)
+    tsv = root.features_dir / REAL_TSV
+    if tsv.exists():
+        if dim not in (None, REAL_DIM):
+            raise DataError(f"real ResNet features have dim {REAL_DIM}, not {dim}", path=tsv, field="dim")
+        return RealFeatureStore(root, tsv)
+    raise DataError(f"no image features: expected {SYNTHETIC_DIR}/{MANIFEST} or {REAL_TSV}", path=root.features_dir)
