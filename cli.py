@@ -123,6 +123,54 @@ def gen_tasks_command(data: Path | None, seed: int, kinds: str, workers: int | N
         click.echo(f"gen-tasks: {sum(result.counts[kind].values())} {kind} tasks -> {result.files[kind]['train'].parent}")
 
 
+@vnla.command("gen-mp")
+@data_option
+@click.option("--type", "task_type", type=click.Choice(["explicit", "implicit", "noroom"]), default="implicit",
+              show_default=True, help="Multi-priority dataset to generate (noroom = explicit over NoRoom tasks).")
+@click.option("--subtasks", type=int, default=2, show_default=True,
+              help="Ordered subtasks per task (explicit/noroom; >2 writes mp/<type>_<N>/ with *_per_subtask keys).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every draw and shuffle.")
+@click.option("--per-house-cap", type=int, default=3000, show_default=True, help="Valid tasks per house at most.")
+@click.option("--eval-size", type=int, default=5000, show_default=True, help="Tasks kept in each val/test file.")
+@click.option("--splits", default=None, metavar="SPLIT,...",
+              help="Output splits (default: all five; noroom: test_seen,test_unseen).")
+@click.option("--pairing", type=click.Choice(["lexicographic", "shuffled"]), default="lexicographic",
+              show_default=True, help="Explicit candidate order: the code's i<j, or all ordered tuples shuffled.")
+@click.option("--window-counts-final-stop/--window-excludes-final-stop", "counts_final_stop", default=None,
+              help="Window on len(traj) / len(traj)-1 for every generator (default: the code's rule per "
+                   "generator: explicit len-1, implicit len).")
+@click.option("--window", nargs=2, type=int, default=None, metavar="MIN MAX",
+              help="Action window bounds (default 5N..25N: 10..50 for two subtasks).")
+@click.option("--implicit-seen", type=click.Choice(["pooled", "per-split"]), default="pooled", show_default=True,
+              help="Implicit seen splits: pooled train+test_seen+val_seen then cut (code), or one file each.")
+@click.option("--dedupe", is_flag=True, help="Implicit: drop exact repeats of (start, near, far) in a house.")
+@click.option("--max-candidates", type=int, default=None,
+              help="Explicit: stop a house after this many candidates (default: no limit).")
+@click.option("--workers", type=int, default=1, show_default=True, help="Parallel processes (same output).")
+def gen_mp_command(data: Path | None, task_type: str, subtasks: int, seed: int, per_house_cap: int, eval_size: int,
+                   splits: str | None, pairing: str, counts_final_stop: bool | None, window: tuple[int, int] | None,
+                   implicit_seen: str, dedupe: bool, max_candidates: int | None, workers: int) -> None:
+    """Generate multi-priority datasets from the original task files (run `vnla gen-tasks` first).
+
+    Writes <root>/mp/<type>[_<N>]/{asknav|noroom}_<split>.json, stats.csv and manifest.json together.
+    """
+    from vnla_tools.tasks.mp_stats import stats_table
+    from vnla_tools.tasks.multipriority import MpOptions, generate_mp
+
+    root = root_of(data)
+    options = MpOptions(
+        task_type=task_type, n_subtasks=subtasks, seed=seed, cap=per_house_cap, eval_size=eval_size,
+        splits=tuple(s.strip() for s in splits.split(",") if s.strip()) if splits else None, pairing=pairing,
+        window_counts_final_stop=counts_final_stop, window=tuple(window) if window else None,
+        implicit_seen=implicit_seen, dedupe=dedupe, max_candidates=max_candidates, workers=workers,
+    )
+    result = generate_mp(root, options)
+    for note in result.notes:
+        click.echo(f"gen-mp: note: {note}", err=True)
+    click.echo(stats_table(result.stats))
+    click.echo(f"gen-mp: {sum(result.counts.values())} tasks -> {result.out_dir} (stats.csv, manifest.json)")
+
+
 # --- end of commands ---
 
 

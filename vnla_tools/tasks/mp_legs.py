@@ -1,0 +1,155 @@
+"""Teacher legs of one house as dense tables: every (viewpoint, view) state towards a goal at once.
+
+The simulator state is (viewpoint, view index) and the navigation teacher's action depends only on
+that state and the current goal set, so the teacher rollout towards a single goal ``g`` is a
+function of the start state alone. For each goal the house needs, :class:`HouseLegs` runs ONE
+batched teacher step (:func:`vnla_tools.nav.teacher.next_actions`) over all ``n * 36`` states that
+can reach ``g`` and resolves, by array recurrences, the number of actions to the stop (stop
+included), the state in which it stops and the action taken in every state. A multi-goal teacher
+trajectory (datasets.md §2: one executed ``[0,0,0]`` at each goal-set switch, then the final stop)
+is the concatenation of single-goal legs, each starting in the state where the previous one
+stopped, so candidates are checked with array look-ups and only accepted tasks are replayed.
+
+States are ``viewpoint_ix * 36 + view_index``. A state whose rollout never stops within
+``MAX_ACTIONS`` is *incomplete* (length :data:`INCOMPLETE`): the generators' cap would cut it, and
+the cut trajectory fails every window.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vnla_tools.io.connectivity import NavGraph
+from vnla_tools.nav.sim import HEADING_COUNT, HEADING_INCREMENT, NUM_VIEWS, BatchSimulator, snap_heading_step
+from vnla_tools.nav.teacher import MAX_ACTIONS, next_actions
+
+INCOMPLETE = 1 << 20  # length of a rollout that hits the action cap; larger than any window
+LEVEL_VIEW_OFFSET = HEADING_COUNT  # elevation 0 = level 1 -> view index heading_step + 12
+
+
+def start_states(graph: NavGraph, viewpoints: np.ndarray, headings: np.ndarray) -> np.ndarray:
+    """States of fresh episodes at ``viewpoints`` (indices) with ``headings`` (radians), elevation 0."""
+    views = snap_heading_step(np.asarray(headings, dtype=np.float64)) + LEVEL_VIEW_OFFSET
+    return np.asarray(viewpoints, dtype=np.int64) * NUM_VIEWS + views
+
+
+def hop_counts(graph: NavGraph) -> np.ndarray:
+    """[n, n] number of edges on the stored shortest path a -> b (0 on the diagonal, -1 unreachable).
+
+    ``len(shortest_path(a, b)) == hop_counts[a, b] + 1``, following the same ``next_hop`` table.
+    """
+    n = graph.num_viewpoints
+    nh = graph.next_hop.astype(np.int64)
+    reach = nh >= 0
+    hops = np.full((n, n), -1, dtype=np.int32)
+    np.fill_diagonal(hops, 0)
+    cols = np.broadcast_to(np.arange(n), (n, n))
+    todo = reach & (hops < 0)
+    while todo.any():
+        via = hops[np.where(todo, nh, 0), cols]
+        ready = todo & (via >= 0)
+        if not ready.any():
+            break
+        hops[ready] = via[ready] + 1
+        todo &= ~ready
+    return hops
+
+
+class HouseLegs:
+    """Lazily built per-goal teacher tables of one house (see the module docstring).
+
+    ``length(goal_slots, states)`` and ``end_state(...)`` are vectorised look-ups; goals are
+    addressed by a *slot* from :meth:`slots` so that tables of many goals sit in one array.
+    """
+
+    def __init__(self, graph: NavGraph, goals: np.ndarray) -> None:
+        self.graph = graph
+        self.sim = BatchSimulator({graph.scan: graph})
+        self.goals = np.unique(np.asarray(goals, dtype=np.int64))
+        self._slot_of = {int(g): k for k, g in enumerate(self.goals)}
+        size = graph.num_viewpoints * NUM_VIEWS
+        self._len = np.zeros((len(self.goals), size), dtype=np.int32)
+        self._end = np.zeros((len(self.goals), size), dtype=np.int64)
+        self._next = np.zeros((len(self.goals), size), dtype=np.int64)
+        self._action = np.zeros((len(self.goals), size, 3), dtype=np.int8)
+        self._ready = np.zeros(len(self.goals), dtype=bool)
+
+    def slots(self, goals: np.ndarray) -> np.ndarray:
+        """Table slot of each goal viewpoint index (every goal must have been declared)."""
+        return np.searchsorted(self.goals, np.asarray(goals, dtype=np.int64))
+
+    def ensure(self, slots: np.ndarray, chunk_states: int = 400_000) -> None:
+        """Build the tables of the given goal slots that are not built yet, in large batches."""
+        todo = [int(s) for s in np.unique(slots) if not self._ready[s]]
+        n = self.graph.num_viewpoints
+        per_goal = max(1, chunk_states // (n * NUM_VIEWS))
+        for start in range(0, len(todo), per_goal):
+            self._build(todo[start : start + per_goal])
+
+    def _build(self, slots: list[int]) -> None:
+        graph, n = self.graph, self.graph.num_viewpoints
+        goals = self.goals[slots]
+        reach = np.isfinite(graph.distances[:, goals]).T & graph.included[None, :]  # [G, n]
+        g_rows, vps = np.nonzero(reach)
+        g_rows = np.repeat(g_rows, NUM_VIEWS)
+        vps = np.repeat(vps, NUM_VIEWS)
+        views = np.tile(np.arange(NUM_VIEWS), len(vps) // NUM_VIEWS)
+        sim = self.sim
+        headings = (views % HEADING_COUNT) * HEADING_INCREMENT
+        elevations = (views // HEADING_COUNT - 1) * (np.pi / 6)
+        sim.new_episodes_ix(np.zeros(len(vps), dtype=np.intp), vps, headings, elevations)
+        acts = next_actions(sim, goals[g_rows][:, None])
+        sim.make_actions(acts)
+        nxt = sim.viewpoint_ix.astype(np.int64) * NUM_VIEWS + sim.view_index
+        states = vps.astype(np.int64) * NUM_VIEWS + views
+        size = n * NUM_VIEWS
+        bounds = np.searchsorted(g_rows, np.arange(len(slots) + 1))
+        for k, slot in enumerate(slots):
+            rows = slice(bounds[k], bounds[k + 1])
+            st = states[rows]
+            next_state = np.arange(size, dtype=np.int64)
+            next_state[st] = nxt[rows]
+            action = np.zeros((size, 3), dtype=np.int8)
+            action[st] = acts[rows]
+            stop = np.zeros(size, dtype=bool)
+            stop[st] = ~acts[rows].any(axis=1)
+            length, end = _resolve(next_state, stop)
+            self._len[slot], self._end[slot], self._next[slot], self._action[slot] = length, end, next_state, action
+            self._ready[slot] = True
+
+    def length(self, slots: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Actions (stop included) from each state to its goal; :data:`INCOMPLETE` if none."""
+        return self._len[slots, states]
+
+    def end_state(self, slots: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """State in which the rollout stops (meaningless where the length is INCOMPLETE)."""
+        return self._end[slots, states]
+
+    def actions(self, slot: int, state: int) -> tuple[list[list[int]], int]:
+        """The teacher's actions from ``state`` to the stop at goal ``slot`` and the final state."""
+        out: list[list[int]] = []
+        nxt, act = self._next[slot], self._action[slot]
+        for _ in range(int(self._len[slot, state])):
+            out.append(act[state].tolist())
+            state = int(nxt[state])
+        return out, state
+
+
+def _resolve(next_state: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Length to the first stop (stop included) and the stop state, by pointer doubling.
+
+    A stop state maps to itself; ``next_state`` of an unreachable state is itself and it is not a
+    stop, so it resolves to INCOMPLETE, as do rollouts longer than MAX_ACTIONS or cycles.
+    """
+    size = len(next_state)
+    # jump[s] = state after 2^k steps, dist[s] = actions taken in those steps (a stop absorbs).
+    jump = np.where(stop, np.arange(size), next_state)
+    dist = np.where(stop, 0, 1).astype(np.int64)
+    steps = 1
+    while steps < 2 * MAX_ACTIONS:
+        dist = dist + dist[jump]
+        jump = jump[jump]
+        steps *= 2
+    done = stop[jump]
+    length = np.where(done & (dist + 1 <= MAX_ACTIONS), dist + 1, INCOMPLETE).astype(np.int32)
+    return length, np.where(done, jump, -1)

@@ -1,0 +1,269 @@
+"""``vnla gen-mp``: explicit, implicit and NoRoom multi-priority datasets (datasets.md §2-6).
+
+:func:`generate_mp` reads the original task files of a data root, generates every house (in
+parallel with ``workers``; the result does not depend on it), shuffles with a seeded generator,
+cuts the evaluation splits, renumbers ``instr_id`` 1..N and writes, atomically and together,
+``<root>/mp/<type>[_<N>]/{asknav|noroom}_<split>.json``, ``stats.csv`` and ``manifest.json``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Sequence
+
+from tqdm import tqdm
+
+from vnla_tools import __version__
+from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import atomic_outputs, dumps_json
+from vnla_tools.io.connectivity import NavGraph, parse_connectivity
+from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
+from vnla_tools.io.tasks import detect_task_format, parse_task_json, schema_problems
+from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, renumbered, shuffled, window_for
+from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house
+from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house
+from vnla_tools.tasks.mp_json import dumps_tasks
+from vnla_tools.tasks.mp_stats import UnitStats, source_row, stats_csv, stats_rows
+
+MP_TYPES = ("explicit", "implicit", "noroom")
+SEEN_MODES = ("pooled", "per-split")
+SEEN_POOL = ("train", "test_seen", "val_seen")  # the v3 generator's pooling order
+NOROOM_DEFAULT_SPLITS = ("test_seen", "test_unseen")
+
+
+@dataclass(frozen=True)
+class MpOptions:
+    """Everything ``vnla gen-mp`` can set; the defaults give the dissertation's datasets."""
+
+    task_type: str = "implicit"
+    n_subtasks: int = 2
+    seed: int = 0
+    cap: int = 3000
+    eval_size: int = 5000
+    splits: tuple[str, ...] | None = None  # default: all five (NoRoom: test_seen, test_unseen)
+    pairing: str = "lexicographic"
+    window_counts_final_stop: bool | None = None
+    window: tuple[int, int] | None = None
+    implicit_seen: str = "pooled"
+    dedupe: bool = False
+    max_candidates: int | None = None
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        if self.task_type not in MP_TYPES:
+            raise DataError(f"unknown type '{self.task_type}' (expected one of {', '.join(MP_TYPES)})", field="type")
+        if self.n_subtasks < 2:
+            raise DataError("a multi-priority task needs at least 2 subtasks", field="subtasks")
+        if self.n_subtasks != 2 and self.task_type == "implicit":
+            raise DataError("implicit tasks have exactly 2 subtasks (near and far)", field="subtasks")
+        if self.pairing not in PAIRINGS:
+            raise DataError(f"unknown pairing '{self.pairing}' (expected one of {', '.join(PAIRINGS)})", field="pairing")
+        if self.implicit_seen not in SEEN_MODES:
+            raise DataError(f"unknown implicit-seen mode '{self.implicit_seen}'", field="implicit_seen")
+        if self.cap < 1 or self.eval_size < 1 or self.workers < 1:
+            raise DataError("per-house cap, eval size and workers must be positive", field="cap")
+        for split in self.splits or ():
+            if split not in TASK_SPLITS:
+                raise DataError(f"unknown split '{split}' (expected one of {', '.join(TASK_SPLITS)})", field="splits")
+
+    @property
+    def source_kind(self) -> str:
+        return "noroom" if self.task_type == "noroom" else "asknav"
+
+    @property
+    def folder(self) -> str:
+        return self.task_type if self.n_subtasks == 2 else f"{self.task_type}_{self.n_subtasks}"
+
+    @property
+    def output_splits(self) -> tuple[str, ...]:
+        if self.splits:
+            return tuple(s for s in TASK_SPLITS if s in self.splits)
+        return NOROOM_DEFAULT_SPLITS if self.task_type == "noroom" else TASK_SPLITS
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One generation run: source splits pooled per house, and the slices of the shuffled result."""
+
+    name: str
+    sources: tuple[str, ...]
+    outputs: tuple[tuple[str, int, int | None], ...]  # (split, start, stop)
+
+
+@dataclass
+class MpResult:
+    """What :func:`generate_mp` wrote and measured."""
+
+    out_dir: Path
+    files: dict[str, Path]
+    counts: dict[str, int]
+    stats: list[dict]
+    notes: list[str] = field(default_factory=list)
+
+
+def generation_units(options: MpOptions) -> list[Unit]:
+    """Which source files feed which output splits (datasets.md §3, §4 and the ``implicit_seen`` option)."""
+    wanted = options.output_splits
+    e = options.eval_size
+
+    def cut(split: str) -> tuple[str, int, int | None]:
+        return (split, 0, None if split == "train" else e)
+
+    if options.task_type == "implicit" and options.implicit_seen == "pooled":
+        units = []
+        seen = tuple(s for s in ("val_seen", "test_seen", "train") if s in wanted)
+        if seen:
+            slices = {"val_seen": (0, e), "test_seen": (e, 2 * e), "train": (2 * e, None)}
+            units.append(Unit("seen", SEEN_POOL, tuple((s, *slices[s]) for s in seen)))
+        units += [Unit(s, (s,), (cut(s),)) for s in ("val_unseen", "test_unseen") if s in wanted]
+        return units
+    return [Unit(s, (s,), (cut(s),)) for s in wanted]
+
+
+def source_path(root: DataRoot, kind: str, split: str) -> Path:
+    path = root.task_file(kind, split)
+    if not path.exists():
+        raise DataError(
+            f"original {kind} task file for split '{split}' not found; run `vnla gen-tasks --data {root.path}` first",
+            path=path,
+        )
+    return path
+
+
+def load_source(path: Path, kind: str) -> list[dict]:
+    """An original task file; DataError if it is of another format or malformed."""
+    items = parse_task_json(path)
+    if not items:
+        return items
+    try:
+        found = detect_task_format(items)
+    except DataError as exc:
+        raise DataError(exc.message, path=path) from None
+    if found != "original":
+        raise DataError(f"is a {found} task file; gen-mp needs an original {kind} file (formats.md §4)", path=path)
+    problems = schema_problems(items, "original", limit=1)
+    if problems:
+        raise problems[0].error(path)
+    return items
+
+
+def load_graphs_for(root: DataRoot, items: Sequence[dict], source: Path, graphs: dict[str, NavGraph]) -> dict[str, NavGraph]:
+    """Add to ``graphs`` the scans the items use; an unknown scan names the first item that uses it."""
+    for position, item in enumerate(items):
+        scan = item["scan"]
+        if scan in graphs:
+            continue
+        path = root.connectivity_file(scan)
+        if not path.exists():
+            raise DataError(f"item {position}: unknown scan '{scan}' (no {path.name} in the data root)", path=source, field="scan")
+        graphs[scan] = parse_connectivity(path, scan)
+    return graphs
+
+
+def _house_job(args: tuple[House, MpOptions, str]) -> HouseOutcome:
+    house, options, scope = args
+    if options.task_type == "implicit":
+        window = window_for("implicit", 2, options.window_counts_final_stop, options.window)
+        params = ImplicitParams(cap=options.cap, window=window, dedupe=options.dedupe)
+        return implicit_house(house, params, options.seed, scope)
+    window = window_for("explicit", options.n_subtasks, options.window_counts_final_stop, options.window)
+    params = ExplicitParams(options.n_subtasks, options.cap, window, options.pairing, options.max_candidates)
+    return explicit_house(house, params, f"{options.seed}/{scope}/{house.scan}")
+
+
+def run_houses(houses: list[House], options: MpOptions, scope: str, progress: bool) -> list[HouseOutcome]:
+    """Generate every house (in house order; ``workers`` processes when more than one)."""
+    jobs = [(house, options, scope) for house in houses]
+    bar = tqdm(total=len(jobs), desc=f"gen-mp {options.folder} {scope}", unit="house", file=sys.stderr, disable=not progress)
+    try:
+        if options.workers == 1 or len(jobs) < 2:
+            out = []
+            for job in jobs:
+                out.append(_house_job(job))
+                bar.update()
+            return out
+        context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+        with ProcessPoolExecutor(max_workers=options.workers, mp_context=context) as pool:
+            out = []
+            for outcome in pool.map(_house_job, jobs, chunksize=1):
+                out.append(outcome)
+                bar.update()
+            return out
+    finally:
+        bar.close()
+
+
+def output_name(options: MpOptions, split: str) -> str:
+    return f"{options.source_kind}_{split}.json"
+
+
+def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: Callable[[str], None] | None = None) -> MpResult:
+    """Generate and write one multi-priority dataset folder; see the module docstring."""
+    out_dir = root.path / "mp" / options.folder
+    texts: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    notes: list[str] = []
+    rows: list[dict] = []
+    inputs: dict[str, str] = {}
+    graphs: dict[str, NavGraph] = {}
+    for unit in generation_units(options):
+        houses: list[House] = []
+        for split in unit.sources:
+            path = source_path(root, options.source_kind, split)
+            inputs[str(path.relative_to(root.path))] = hashlib.sha256(path.read_bytes()).hexdigest()
+            items = load_source(path, options.source_kind)
+            rows.append(source_row(options.source_kind, split, items))
+            load_graphs_for(root, items, path, graphs)
+            houses = _merge_houses(houses, group_houses(items, graphs, path))
+        outcomes = run_houses(houses, options, unit.name, progress)
+        for outcome in outcomes:
+            if not outcome.tasks:
+                notes.append(f"{unit.name}: house {outcome.scan} has no valid task; skipped")
+            notes.extend(f"{unit.name}: {note}" for note in outcome.notes)
+        tasks = shuffled([t for o in outcomes for t in o.tasks], options.seed, unit.name)
+        per_split = {}
+        for split, start, stop in unit.outputs:
+            chosen = renumbered(tasks[start:stop])
+            per_split[split] = chosen
+            texts[output_name(options, split)] = dumps_tasks(chosen)
+            counts[split] = len(chosen)
+            if split != "train" and len(chosen) < options.eval_size:
+                notes.append(f"{split}: only {len(chosen)} valid tasks for an eval size of {options.eval_size}")
+        rows += stats_rows(UnitStats(unit.name, options.folder, houses, outcomes, len(tasks)), per_split)
+        if log:
+            log(f"{unit.name}: {len(tasks)} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses")
+    manifest = {
+        "tool": "vnla gen-mp",
+        "version": __version__,
+        "options": {k: v for k, v in asdict(replace(options, workers=1)).items() if k != "workers"},
+        "inputs": inputs,
+        "outputs": {output_name(options, split): {"tasks": n} for split, n in counts.items()},
+    }
+    texts["stats.csv"] = stats_csv(rows)
+    texts["manifest.json"] = dumps_json(manifest)
+    names = sorted(texts)
+    with atomic_outputs([out_dir / name for name in names]) as temps:
+        for name, tmp in zip(names, temps):
+            tmp.write_text(texts[name], encoding="utf-8")
+    files = {name: out_dir / name for name in names}
+    return MpResult(out_dir, files, counts, rows, notes)
+
+
+def _merge_houses(houses: list[House], more: list[House]) -> list[House]:
+    """Pool houses of several source files: items of the same scan appended in file order."""
+    by_scan = {h.scan: h for h in houses}
+    out = list(houses)
+    for house in more:
+        if house.scan in by_scan:
+            base = by_scan[house.scan]
+            by_scan[house.scan] = House(base.scan, base.graph, base.items + house.items)
+            out = [by_scan[h.scan] for h in out]
+        else:
+            by_scan[house.scan] = house
+            out.append(house)
+    return out
