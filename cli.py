@@ -171,6 +171,23 @@ def gen_mp_command(data: Path | None, task_type: str, subtasks: int, seed: int, 
     click.echo(f"gen-mp: {sum(result.counts.values())} tasks -> {result.out_dir} (stats.csv, manifest.json)")
 
 
+@vnla.command("check-sim")
+@click.argument("traces", type=click.Path(dir_okay=False, path_type=Path))
+@data_option
+def check_sim(traces: Path, data: Path | None) -> None:
+    """Replay MatterSim recordings (simulator traces or teacher trajectories) and print per-field agreement.
+
+    Exit status 0 only when every field agrees (ids exactly, angles and distances within 1e-4).
+    """
+    from vnla_tools.nav.replay import check_recordings
+
+    report = check_recordings(traces, root_of(data))
+    for line in report.lines():
+        click.echo(line)
+    if not report.ok:
+        sys.exit(1)
+
+
 # --- end of commands ---
 
 
