@@ -188,6 +188,28 @@ def check_sim(traces: Path, data: Path | None) -> None:
         sys.exit(1)
 
 
+@vnla.command("make-world")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("world"), show_default=True,
+              help="Data root to write (must be absent or empty unless --overwrite).")
+@click.option("--houses", type=int, default=90, show_default=True, help="Number of houses (scans).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed: same seed, same bytes.")
+@click.option("--feature-dim", type=int, default=2048, show_default=True,
+              help="Default size of the projected image features (readers may choose another).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing folder at --out.")
+def make_world_command(out: Path, houses: int, seed: int, feature_dim: int, overwrite: bool) -> None:
+    """Generate a synthetic Matterport-like world (graphs, .house files, splits, image features)."""
+    from tqdm import tqdm
+
+    from vnla_tools.world.make import make_world
+
+    with tqdm(total=houses, desc="houses", unit="house", file=sys.stderr, leave=False) as bar:
+        path = make_world(out, houses=houses, seed=seed, feature_dim=feature_dim, overwrite=overwrite,
+                          progress=lambda k: bar.update(k - bar.n))
+    root = DataRoot(path)
+    sizes = {split: len(root.split_scans(split)) for split in ("train", "val", "test")}
+    click.echo(f"make-world: {houses} houses (train {sizes['train']}, val {sizes['val']}, test {sizes['test']}) -> {path}")
+
+
 # --- end of commands ---
 
 

@@ -34,9 +34,9 @@ from vnla_tools.world.priors import PRIORS_FILE, load_priors
 from vnla_tools.world.viewpoints import Viewpoints, place_viewpoints
 
 VNLA_SPLIT = {"train": 61, "val": 11, "test": 18}
-NOISE_DIM = 16
-ROOM_SCALE = 1.0
-NOISE_SCALE = 0.5
+NOISE_DIM = 32
+ROOM_SCALE = 0.6
+NOISE_SCALE = 1.0
 # Purposes of the seeded generators (each randomness source is its own generator).
 _NAMES, _PLAN, _OBJECTS, _MISSING, _IDS, _NOISE, _SPLIT, _POSES = range(8)
 
@@ -55,7 +55,7 @@ def _check_target(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise DataError("output exists and is not a folder", path=out)
     if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise DataError("output folder is not empty (pass overwrite to replace it)", path=out)
+        raise DataError("output folder is not empty (use --overwrite / overwrite=True to replace it)", path=out)
 
 
 def make_world(
