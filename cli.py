@@ -171,23 +171,6 @@ def gen_mp_command(data: Path | None, task_type: str, subtasks: int, seed: int, 
     click.echo(f"gen-mp: {sum(result.counts.values())} tasks -> {result.out_dir} (stats.csv, manifest.json)")
 
 
-@vnla.command("check-sim")
-@click.argument("traces", type=click.Path(dir_okay=False, path_type=Path))
-@data_option
-def check_sim(traces: Path, data: Path | None) -> None:
-    """Replay MatterSim recordings (simulator traces or teacher trajectories) and print per-field agreement.
-
-    Exit status 0 only when every field agrees (ids exactly, angles and distances within 1e-4).
-    """
-    from vnla_tools.nav.replay import check_recordings
-
-    report = check_recordings(traces, root_of(data))
-    for line in report.lines():
-        click.echo(line)
-    if not report.ok:
-        sys.exit(1)
-
-
 @vnla.command("make-world")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("world"), show_default=True,
               help="Data root to write (must be absent or empty unless --overwrite).")
@@ -208,6 +191,139 @@ def make_world_command(out: Path, houses: int, seed: int, feature_dim: int, over
     root = DataRoot(path)
     sizes = {split: len(root.split_scans(split)) for split in ("train", "val", "test")}
     click.echo(f"make-world: {houses} houses (train {sizes['train']}, val {sizes['val']}, test {sizes['test']}) -> {path}")
+
+
+@vnla.command("info")
+@data_option
+def info_command(data: Path | None) -> None:
+    """Summarise a data root: scans per split, viewpoints, edges, regions by room label, objects, task files."""
+    from vnla_tools.info import format_summary, summarise
+
+    click.echo(format_summary(summarise(root_of(data), progress=True)), nl=False)
+
+
+@vnla.command("validate")
+@data_option
+def validate_command(data: Path | None) -> None:
+    """Read everything in a data root; print each problem with its location; exit 1 if there is any."""
+    from vnla_tools.validate import validate
+
+    root = root_of(data)
+    problems = validate(root)
+    for problem in problems:
+        click.echo(str(problem))
+    if problems:
+        click.echo(f"validate: {len(problems)} problem(s) in {root.path}", err=True)
+        sys.exit(1)
+    click.echo(f"validate: no problems in {root.path}")
+
+
+@vnla.command("check-sim")
+@click.argument("traces", type=click.Path(dir_okay=False, path_type=Path))
+@data_option
+def check_sim(traces: Path, data: Path | None) -> None:
+    """Replay MatterSim recordings (simulator traces or teacher trajectories) and print per-field agreement.
+
+    Exit status 0 only when every field agrees (ids exactly, angles and distances within 1e-4).
+    """
+    from vnla_tools.nav.replay import check_recordings
+
+    report = check_recordings(traces, root_of(data))
+    for line in report.lines():
+        click.echo(line)
+    if not report.ok:
+        sys.exit(1)
+
+
+@vnla.command("report")
+@click.option("--runs", "runs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Run folder, or a folder of runs (repeatable; default ./runs).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"), show_default=True,
+              help="Report folder.")
+@click.option("--data", "data", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Data root for the episode maps of runs whose config names none.")
+@click.option("--radius", type=float, default=None, help="Success radius in metres (default: as evaluated, else 2.0).")
+@click.option("--comparison", type=click.Choice(["<=", "<"]), default=None,
+              help="Success test d <= r (VNLA) or d < r (R2R) (default: as evaluated, else <=).")
+@click.option("--maps", "maps", type=int, default=2, show_default=True,
+              help="Episode maps per run: this many successes and as many failures.")
+def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius: float | None,
+                   comparison: str | None, maps: int) -> None:
+    """Tables (Markdown, LaTeX, CSV), help-request figures, COM heatmaps, episode maps and index.md."""
+    from vnla_tools.report.build import build_report
+
+    result = build_report(list(runs) or None, out, data=data, radius=radius, comparison=comparison,
+                          maps_per_outcome=maps, progress=lambda line: click.echo(line, err=True))
+    for note in result.notes:
+        click.echo(f"note: {note}", err=True)
+    click.echo(f"report: {len(result.runs)} run(s), {len(result.tables)} table(s), {len(result.files)} files -> "
+               f"{result.index}")
+
+
+@vnla.command("train")
+@data_option
+@click.option("--config", "config_name", default=None, metavar="NAME|FILE",
+              help="Config name in data_specs/configs (verbal_hard, verbal_easy, noroom, cpu_default) or a JSON file "
+                   "[default: cpu_default].")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run folder [default: runs/<config>].")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--iters", type=int, default=None, help="Training iterations (overrides the config's n_iters).")
+@click.option("--seed", type=int, default=None, help="Seed (overrides the config's seed).")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--force", is_flag=True, help="Start over even if --out already holds a run.")
+def train_command(data: Path | None, config_name: str | None, out: Path | None, device: str, iters: int | None,
+                  seed: int | None, resume: bool, force: bool) -> None:
+    """Train VNLA's agent (imitation learning with indirect intervention); torchrun gives DistributedDataParallel."""
+    from vnla_tools.agent.config import load_config
+    from vnla_tools.agent.trainer import train
+
+    config = load_config(config_name, {"n_iters": iters, "seed": seed})
+    run_dir = out or Path("runs") / config["name"]
+    summary = train(config, root_of(data), run_dir, device=device, resume=resume, force=force)
+    best = ", ".join(f"{k} {v:.3f}" for k, v in summary.best.items())
+    click.echo(f"train: {summary.iterations} iterations in {summary.wall_s:.0f} s -> {run_dir} (best success: {best})")
+
+
+@vnla.command("evaluate")
+@data_option
+@click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run folder of `vnla train` (its config and checkpoints); not needed for teacher / random-walk.")
+@click.option("--split", default="test_seen", show_default=True,
+              help="train, val_seen, val_unseen, test_seen or test_unseen (the name recorded with --tasks).")
+@click.option("--seeds", "n_seeds", type=click.IntRange(1, 5), default=5, show_default=True,
+              help="Number of seeds, the first N of 123 435 6757 867 983.")
+@click.option("--policy", type=click.Choice(["model", "teacher", "random-walk"]), default="model", show_default=True)
+@click.option("--ask-policy", type=click.Choice(["learned", "teacher", "none", "first", "random"]), default=None,
+              help="Help requests [default: learned for model, none otherwise].")
+@click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="Evaluate on this task file instead of the data root's split file.")
+@click.option("--checkpoint", default=None, help="Checkpoint name (last, best_val_seen, ...) [default: by split].")
+@click.option("--config", "config_name", default=None, metavar="NAME|FILE",
+              help="Config for teacher / random-walk without --run [default: cpu_default].")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder [default: <run>/eval/<split>_<policy>_<ask> or runs/eval/...].")
+@click.option("--time-budget", type=click.Choice(["eval", "train", "max"]), default="eval", show_default=True,
+              help="Episode length: eval = mean + 1.95 SEM of the train split per key (VNLA), train = the task's own "
+                   "trajectories, max = max_episode_length.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seeds: int, policy: str,
+                     ask_policy: str | None, tasks_file: Path | None, checkpoint: str | None, config_name: str | None,
+                     time_budget: str, out: Path | None, device: str) -> None:
+    """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
+    from vnla_tools.agent.config import load_config
+    from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, run_config
+
+    config = run_config(run_dir) if run_dir is not None else load_config(config_name)
+    metrics, out_dir = evaluate(
+        root_of(data), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds], policy=policy, ask_policy=ask_policy,
+        out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,
+        time_budget=time_budget,
+    )
+    mean = metrics["mean"]
+    shown = ", ".join(f"{k} {mean[k]:.3f}" for k in ("success_rate", "oracle_rate", "room_success_rate", "nav_error",
+                                                     "length", "steps") if mean.get(k) is not None)
+    click.echo(f"evaluate: {policy}/{metrics['ask_policy']} on {split}, {n_seeds} seeds: {shown} -> {out_dir}")
 
 
 # --- end of commands ---

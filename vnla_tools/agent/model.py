@@ -8,6 +8,7 @@ pass ``extra_module`` (an ``nn.Module`` mapping the feature [B, D] to [B, N], wi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +22,40 @@ from vnla_tools.nav.actions import FIRST_GOAL, FORWARD
 NEG_INF = float("-inf")
 
 
+class SeededDropout(nn.Module):
+    """Dropout drawing its masks from the model's own ``torch.Generator`` (no global RNG)."""
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        self.p = p
+        self.generator: torch.Generator | None = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0.0:
+            return x
+        keep = torch.rand(x.shape, generator=self.generator, device=x.device) >= self.p
+        return x * keep / (1.0 - self.p)
+
+
+def init_parameters(module: nn.Module, generator: torch.Generator) -> None:
+    """PyTorch's default initialisations, drawn from ``generator`` (same seed -> same weights)."""
+    for sub in module.modules():
+        if isinstance(sub, nn.Linear):
+            nn.init.kaiming_uniform_(sub.weight, a=math.sqrt(5), generator=generator)
+            if sub.bias is not None:
+                bound = 1 / math.sqrt(sub.in_features)
+                nn.init.uniform_(sub.bias, -bound, bound, generator=generator)
+        elif isinstance(sub, (nn.LSTM, nn.LSTMCell, nn.GRUCell)):
+            bound = 1 / math.sqrt(sub.hidden_size)
+            for weight in sub.parameters():
+                nn.init.uniform_(weight, -bound, bound, generator=generator)
+        elif isinstance(sub, nn.Embedding):
+            nn.init.normal_(sub.weight, generator=generator)
+            if sub.padding_idx is not None:
+                with torch.no_grad():
+                    sub.weight[sub.padding_idx].fill_(0)
+
+
 class Encoder(nn.Module):
     """Embedding (padding row 0) -> dropout -> LSTM over the packed sequence -> dropout."""
 
@@ -28,7 +63,7 @@ class Encoder(nn.Module):
         super().__init__()
         self.embedding = nn.Embedding(vocab_size, embed_size, padding_idx=0)
         self.lstm = nn.LSTM(embed_size, hidden_size, batch_first=True)
-        self.drop = nn.Dropout(dropout)
+        self.drop = SeededDropout(dropout)
 
     def forward(self, ids: torch.Tensor, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Context [B, L, H] and pad mask [B, L] (True at ``<PAD>``), L = longest instruction."""
@@ -67,7 +102,7 @@ class VNLAModel(nn.Module):
         self.ask_embedding = nn.Embedding(4, config["ask_embed_size"])
         self.extra_input_size = int(getattr(extra_module, "output_size", config["extra_input_size"]))
         in_size = config["nav_embed_size"] + config["ask_embed_size"] + feat + self.extra_input_size
-        self.drop = nn.Dropout(drop)
+        self.drop = SeededDropout(drop)
         self.lstm = nn.LSTMCell(in_size, hidden)
         self.cov_proj = nn.Linear(cov, hidden)
         self.attn_in = nn.Linear(hidden, hidden, bias=False)
@@ -77,11 +112,17 @@ class VNLAModel(nn.Module):
         self.budget_embedding = nn.Embedding(config["max_ask_budget"], config["budget_embed_size"])
         ask_in = 2 * hidden + feat + len(self.nav_classes) + config["budget_embed_size"]
         self.ask_head = nn.Sequential(
-            nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), nn.Dropout(drop), nn.Linear(config["ask_hidden_size"], 2)
+            nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), SeededDropout(drop), nn.Linear(config["ask_hidden_size"], 2)
         )
         self.detach_ask_features = not config["backprop_ask_features"]
         self.detach_softmax = not config["backprop_softmax"]
         self.hidden_size, self.coverage_size = hidden, cov
+
+    def set_generator(self, generator: torch.Generator) -> None:
+        """Make every dropout layer draw from ``generator``."""
+        for sub in self.modules():
+            if isinstance(sub, SeededDropout):
+                sub.generator = generator
 
     def encode(self, ids: torch.Tensor, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.encoder(ids, lengths)

@@ -144,11 +144,11 @@ class Rollout(nn.Module):
                 if mode.compute_loss:
                     nav_t = torch.from_numpy(self.to_class[targets]).to(dev)
                     step_loss = _masked_ce(out2.nav_logits, nav_t)
-                    nav_sum += float(step_loss)
+                    nav_sum += float(step_loss.detach())
                     if mode.ask_policy == "learned":
                         ask_t = torch.from_numpy(np.where(ask_target == ASK_IGNORE, -1, ask_target)).to(dev)
                         ask_loss = _masked_ce(out1.ask_logits, ask_t)
-                        ask_sum += float(ask_loss)
+                        ask_sum += float(ask_loss.detach())
                         step_loss = step_loss + ask_loss
                     total = step_loss if total is None else total + step_loss
                 own = self._model_actions(out2.nav_logits, out2.nav_softmax, mode, targets, generator)

@@ -1,0 +1,42 @@
+"""Model construction and checkpoint files (atomic writes; a torn file is never left as ``last.pt``)."""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vnla_tools.agent.model import VNLAModel, init_parameters
+from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import atomic_output
+
+
+def build_model(config: dict[str, Any], vocab_size: int, seed: int, device: torch.device) -> VNLAModel:
+    """The model with weights drawn from a generator seeded by ``seed``."""
+    model = VNLAModel(config, vocab_size)
+    init_parameters(model, torch.Generator().manual_seed(seed))
+    return model.to(device)
+
+
+def save_checkpoint(state: dict[str, Any], path: Path) -> None:
+    """torch.save through a temporary file and an atomic rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as handle:
+            handle.write(buffer.getvalue())
+            handle.flush()
+            os.fsync(handle.fileno())
+
+
+def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    if not path.exists():
+        raise DataError("checkpoint not found", path=path)
+    try:
+        return torch.load(path, map_location=device, weights_only=False)
+    except Exception as exc:  # a torn or foreign file
+        raise DataError(f"unreadable checkpoint ({type(exc).__name__}: {exc})", path=path) from None

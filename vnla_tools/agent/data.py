@@ -1,0 +1,119 @@
+"""Everything an agent run reads from a data root: tasks per split, graphs, features, vocabulary, rooms."""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Sequence
+
+from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, load_tasks, train_time_budget
+from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
+from vnla_tools.errors import DataError
+from vnla_tools.io.connectivity import NavGraph, load_graphs
+from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.features import open_feature_store
+from vnla_tools.io.panorama_regions import panorama_region_table
+from vnla_tools.nav.sim import BatchSimulator, NavTables
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class AgentData:
+    """Lazy access to one data root for a config (task kind, feature size, episode length)."""
+
+    def __init__(self, root: DataRoot, config: dict[str, Any], task_files: dict[str, Path] | None = None) -> None:
+        self.root = root
+        self.config = config
+        self.kind = config["task_kind"]
+        self.task_files = dict(task_files or {})
+        self._tasks: dict[str, list[AgentTask]] = {}
+        self._graphs: dict[str, NavGraph] = {}
+        self._tables: NavTables | None = None
+        self._rooms: dict[str, tuple[dict[str, str], dict[str, int]]] = {}
+
+    def task_file(self, split: str) -> Path:
+        return self.task_files.get(split, self.root.task_file(self.kind, split))
+
+    def tasks(self, split: str) -> list[AgentTask]:
+        if split not in self._tasks:
+            self._tasks[split] = load_tasks(self.task_file(split), self.kind)
+            if not self._tasks[split]:
+                raise DataError("task file holds no tasks", path=self.task_file(split))
+        return self._tasks[split]
+
+    def manifest(self, splits: Sequence[str]) -> dict[str, Any]:
+        """Data manifest: the data root and the SHA-256 of every task file used."""
+        return {
+            "data_root": str(self.root.path),
+            "task_files": {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits},
+        }
+
+    def load_scans(self, splits: Sequence[str]) -> None:
+        """Load the graphs of every scan used by ``splits`` and build the shared simulator tables."""
+        scans = sorted({t.scan for s in splits for t in self.tasks(s)} - set(self._graphs))
+        if scans:
+            self._graphs.update(load_graphs(self.root, scans))
+            self._tables = NavTables.build(self._graphs)
+
+    @property
+    def graphs(self) -> dict[str, NavGraph]:
+        return self._graphs
+
+    def simulator(self) -> BatchSimulator:
+        if self._tables is None:
+            raise DataError("no scans loaded", field="scans")
+        return BatchSimulator(self._tables)
+
+    @cached_property
+    def features(self) -> Any:
+        store = open_feature_store(self.root, dim=self.config["img_feature_size"])
+        if store.dim != self.config["img_feature_size"]:
+            raise DataError(f"feature store has dim {store.dim}, config img_feature_size {self.config['img_feature_size']}")
+        return store
+
+    def build_vocab(self) -> Vocab:
+        """``<root>/<kind>/train_vocab.txt`` if present, else built from the train split; subgoal vocab merged."""
+        path = self.root.path / self.kind / "train_vocab.txt"
+        if path.exists():
+            base = read_vocab(path)
+        else:
+            base = build_vocab((t.instruction for t in self.tasks("train")), self.config["min_word_count"])
+        return base.merged(subgoal_vocab(self.config["advisor"]).tokens[3:])
+
+    @cached_property
+    def eval_budget_table(self) -> dict[tuple[str, ...], float]:
+        return eval_time_budget_table(self.tasks("train"), self.config["max_episode_length"])
+
+    def time_budgets(self, tasks: Sequence[AgentTask], rule: str) -> list[int]:
+        """Per-task time budgets by ``rule``: ``train`` (the item's trajectories), ``eval`` (train-split
+        table, oracles.md §5) or ``max`` (max_episode_length, e.g. to check the teacher reaches every goal)."""
+        max_len = self.config["max_episode_length"]
+        if rule == "eval":
+            return [eval_time_budget(t, self.eval_budget_table, max_len) for t in tasks]
+        if rule == "train":
+            return [train_time_budget(t, max_len) for t in tasks]
+        if rule == "max":
+            return [max_len] * len(tasks)
+        raise DataError(f"unknown time budget rule '{rule}' (expected train, eval or max)", field="time_budget")
+
+    def rooms(self, scan: str) -> tuple[dict[str, str], dict[str, int]]:
+        """(viewpoint -> room letter, viewpoint -> region index); empty when the scan has no house data."""
+        if scan not in self._rooms:
+            try:
+                table = panorama_region_table(self.root, scan)
+                self._rooms[scan] = (
+                    dict(zip(table["viewpoint"], table["label"])),
+                    dict(zip(table["viewpoint"], (int(r) for r in table["region_index"]))),
+                )
+            except DataError as exc:
+                print(f"vnla: warning: no rooms for scan {scan} ({exc.message})", file=sys.stderr)
+                self._rooms[scan] = ({}, {})
+        return self._rooms[scan]

@@ -1,0 +1,251 @@
+"""Rollouts under test conditions and their per-episode records (``episodes.parquet``) and metrics.
+
+Every task of a split is visited exactly once per seed (model_training.md §6): the split is
+shuffled, cut into batches, and the last partial batch is topped up from a reshuffle; the
+top-up episodes are rolled out but not recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import torch
+
+from vnla_tools.agent.config import validate_config
+from vnla_tools.agent.checkpoint import build_model, load_checkpoint
+from vnla_tools.agent.data import AgentData
+from vnla_tools.agent.env import EnvSettings, EpisodeBatch
+from vnla_tools.agent.rollout import ASK_POLICIES, NAV_POLICIES, Rollout, RolloutMode
+from vnla_tools.agent.tasks import AgentTask
+from vnla_tools.agent.vocab import build_vocab, read_vocab, subgoal_vocab
+from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
+from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import atomic_output, write_json
+from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.connectivity import NavGraph
+from vnla_tools.metrics import jsonable, summarize, summarize_seeds
+
+DEFAULT_SEEDS = (123, 435, 6757, 867, 983)
+
+
+def visit_order(n: int, batch_size: int, rng: np.random.Generator) -> list[tuple[np.ndarray, int]]:
+    """Batches (task indices, number recorded) visiting each of n tasks once, last batch topped up."""
+    order = rng.permutation(n)
+    out = []
+    for start in range(0, n, batch_size):
+        part = order[start : start + batch_size]
+        recorded = len(part)
+        if recorded < batch_size and n > batch_size:
+            extra = rng.permutation(n)[: batch_size - recorded]
+            part = np.concatenate([part, extra])
+        out.append((part, recorded))
+    return out
+
+
+def _reference_path(graph: NavGraph, start: int, goal_sets: Sequence[Sequence[int]]) -> list[int]:
+    """Teacher's shortest path through the subtasks in order (nearest goal of each set in turn)."""
+    path = [start]
+    for goals in goal_sets:
+        here = path[-1]
+        goal = min(goals, key=lambda g: (graph.distances[here, g], list(goals).index(g)))
+        path.extend(graph.path_indices(here, goal)[1:])
+    return path
+
+
+def episode_records(data: AgentData, batch: EpisodeBatch, recorded: int, split: str, seed: int, policy: str) -> list[dict[str, Any]]:
+    """EPISODE_SCHEMA rows of the first ``recorded`` episodes of a finished batch."""
+    rows = []
+    for r in range(recorded):
+        task = batch.tasks[r]
+        graph = data.graphs[task.scan]
+        ids = graph.ids
+        rooms, regions = data.rooms(task.scan)
+        traj = batch.trajectory[r]
+        traj_arr = np.asarray(traj)
+        goal_sets = [[graph.ix(v) for v in gs] for gs in task.goal_sets]
+        goal_dists = [graph.distances[traj_arr][:, gs].min(axis=1).tolist() for gs in goal_sets]
+        goal_rooms = []
+        for gs in task.goal_sets:
+            letters = {rooms.get(v, "") for v in gs}
+            goal_rooms.append(letters.pop() if len(letters) == 1 else "")
+        ref = _reference_path(graph, traj[0], goal_sets)
+        rows.append(
+            {
+                "task_id": task.instr_id,
+                "scan": task.scan,
+                "split": split,
+                "seed": int(seed),
+                "policy": policy,
+                "task_type": task.task_type,
+                "n_subtasks": len(task.goal_sets),
+                "trajectory": [ids[v] for v in traj],
+                "rooms": [rooms.get(ids[v], "") for v in traj],
+                "regions": [int(regions.get(ids[v], -1)) for v in traj],
+                "step_lengths": graph.distances[traj_arr[:-1], traj_arr[1:]].tolist(),
+                "goal_viewpoints": [list(gs) for gs in task.goal_sets],
+                "goal_dists": goal_dists,
+                "goal_rooms": goal_rooms,
+                "goal_regions": [sorted({int(regions.get(v, -1)) for v in gs}) for gs in task.goal_sets],
+                "actions": list(batch.actions[r]),
+                "ask_steps": list(batch.ask_steps[r]),
+                "ask_reasons": list(batch.ask_reasons[r]),
+                "time_budget": int(batch.traj_len[r]),
+                "ask_budget": int(batch.ask_budget[r]),
+                "reference_path": [ids[v] for v in ref],
+                "reference_length": float(sum(graph.distances[a, b] for a, b in zip(ref[:-1], ref[1:]))),
+                "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
+                "short_path_length": int(task.extra.get("short_path_length", -1)),
+                "long_path_length": int(task.extra.get("long_path_length", -1)),
+            }
+        )
+    return rows
+
+
+def rollout_split(
+    data: AgentData,
+    rollout: Rollout,
+    tasks: Sequence[AgentTask],
+    split: str,
+    seed: int,
+    mode: RolloutMode,
+    policy_name: str,
+    batch_size: int,
+    budget_rule: str = "eval",
+    progress: Callable[[int], None] | None = None,
+) -> tuple[list[dict[str, Any]], float]:
+    """Roll every task out once with generators seeded by ``seed``; (episode rows, mean loss)."""
+    settings = EnvSettings.from_config(data.config)
+    order_rng = np.random.default_rng([seed, 0])
+    env_rng = np.random.default_rng(seed)
+    walk_rng = np.random.default_rng([seed, 1])
+    gen = torch.Generator().manual_seed(seed)
+    budgets = np.asarray(data.time_budgets(tasks, budget_rule))
+    sim = data.simulator()
+    rows: list[dict[str, Any]] = []
+    losses = []
+    for part, recorded in visit_order(len(tasks), batch_size, order_rng):
+        batch = EpisodeBatch(sim, data.features, [tasks[i] for i in part], budgets[part], settings, env_rng)
+        with torch.no_grad():
+            result = rollout(batch, mode, gen, walk_rng)
+        if result.loss is not None:
+            losses.append(float(result.loss) / data.config["max_episode_length"])
+        rows.extend(episode_records(data, batch, recorded, split, seed, policy_name))
+        if progress is not None:
+            progress(recorded)
+    return rows, float(np.mean(losses)) if losses else float("nan")
+
+
+def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    """Rows -> DataFrame with the EPISODE_SCHEMA columns in order."""
+    return pd.DataFrame.from_records(rows, columns=list(EPISODE_COLUMNS))
+
+
+def write_episodes(rows: list[dict[str, Any]], path: Path) -> None:
+    """Write ``episodes.parquet`` atomically with the exact EPISODE_SCHEMA."""
+    table = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
+    with atomic_output(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def score(rows: list[dict[str, Any]], radius: float) -> dict[str, Any]:
+    """Pooled metrics of some episode rows (metrics.summarize)."""
+    return summarize(episodes_frame(rows), radius=radius)
+
+
+def write_results(rows: list[dict[str, Any]], out_dir: Path, radius: float, info: dict[str, Any]) -> dict[str, Any]:
+    """``episodes.parquet`` + ``metrics.json`` in ``out_dir``: the spec's metric names at the top level
+    (mean over seeds), and ``per_seed``, ``mean``, ``std`` and ``sem195`` (1.95·SEM) dicts."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_episodes(rows, out_dir / "episodes.parquet")
+    metrics = summarize_seeds(episodes_frame(rows), radius=radius)
+    metrics.update(metrics["mean"])  # top level: the mean over seeds of every metric
+    metrics.update(info)
+    metrics = jsonable(metrics)
+    write_json(out_dir / "metrics.json", metrics)
+    return metrics
+
+
+def checkpoint_for(run_dir: Path, split: str, name: str | None = None) -> Path:
+    """The checkpoint to test on ``split``: best_val_seen for *_seen, best_val_unseen for *_unseen, else best_combined; last if none."""
+    folder = run_dir / "checkpoints"
+    if name:
+        return folder / f"{name}.pt"
+    wanted = "best_val_seen" if split.endswith("_seen") else "best_val_unseen" if split.endswith("_unseen") else "best_combined"
+    path = folder / f"{wanted}.pt"
+    return path if path.exists() else folder / "last.pt"
+
+
+def evaluate(
+    root: DataRoot,
+    config: dict[str, Any],
+    split: str = "test_seen",
+    seeds: Sequence[int] = DEFAULT_SEEDS[:5],
+    policy: str = "model",
+    ask_policy: str | None = None,
+    out_dir: Path | None = None,
+    run_dir: Path | None = None,
+    tasks_file: Path | None = None,
+    checkpoint: str | None = None,
+    device: str = "cpu",
+    time_budget: str = "eval",
+    progress: bool = True,
+) -> tuple[dict[str, Any], Path]:
+    """Roll ``policy`` out on ``split`` (or ``tasks_file``) once per seed; write episodes.parquet and metrics.json."""
+    from tqdm import tqdm
+
+    if policy not in NAV_POLICIES:
+        raise DataError(f"unknown policy '{policy}' (expected {', '.join(NAV_POLICIES)})", field="policy")
+    ask_policy = ask_policy or ("learned" if policy == "model" else "none")
+    if ask_policy not in ASK_POLICIES:
+        raise DataError(f"unknown ask policy '{ask_policy}' (expected {', '.join(ASK_POLICIES)})", field="ask_policy")
+    data = AgentData(root, config, {split: Path(tasks_file)} if tasks_file else None)
+    data.load_scans([split])
+    dev = torch.device(device)
+    info: dict[str, Any] = {"split": split, "policy": policy, "ask_policy": ask_policy, "tasks_file": str(data.task_file(split)), "time_budget": time_budget}
+    if policy == "model":
+        if run_dir is None:
+            raise DataError("--policy model needs --run RUN_DIR", field="run")
+        ckpt_path = checkpoint_for(run_dir, split, checkpoint)
+        state = load_checkpoint(ckpt_path, dev)
+        vocab = read_vocab(run_dir / "vocab.txt")
+        model = build_model(config, len(vocab), config["seed"], dev)
+        model.load_state_dict(state["model"])
+        model.eval()
+        info.update(checkpoint=str(ckpt_path), checkpoint_iteration=int(state["iteration"]))
+    else:
+        model = None
+        vocab = build_vocab([]).merged(subgoal_vocab(config["advisor"]).tokens[3:])
+    rollout = Rollout(model, vocab, config)
+    tasks = data.tasks(split)
+    mode = RolloutMode(policy, ask_policy)
+    name = policy if policy != "model" else f"model:{ask_policy}"
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(tasks) * len(seeds), desc=f"evaluate {split}", disable=not progress, dynamic_ncols=True)
+    start = time.perf_counter()
+    for seed in seeds:
+        seed_rows, _ = rollout_split(data, rollout, tasks, split, int(seed), mode, name, config["batch_size"], time_budget, bar.update)
+        rows.extend(seed_rows)
+    bar.close()
+    info["wall_s"] = round(time.perf_counter() - start, 3)
+    if out_dir is None:
+        base = run_dir / "eval" if run_dir is not None else Path("runs") / "eval"
+        out_dir = base / f"{split}_{policy}_{ask_policy}"
+    metrics = write_results(rows, Path(out_dir), config["success_radius"], info)
+    return metrics, Path(out_dir)
+
+
+def run_config(run_dir: Path) -> dict[str, Any]:
+    """The resolved config a run was trained with (``config.json`` of its folder)."""
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise DataError("not a run folder (no config.json)", path=run_dir)
+    config = json.loads(path.read_text())
+    validate_config(config, path)
+    return config

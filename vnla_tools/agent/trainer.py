@@ -1,0 +1,382 @@
+"""Imitation learning with indirect intervention (model_training.md §4, §6), checkpoints and resume.
+
+Run folder layout::
+
+    config.json        resolved config          manifest.json   seed, data manifest, tool version
+    vocab.txt          the model's vocabulary   metrics.csv     one row per validation
+    checkpoints/{last,best_val_seen,best_val_unseen,best_combined}.pt
+
+Checkpoints are written to a temporary file and renamed, so a kill at any moment leaves the
+previous ``last.pt`` intact. ``last.pt`` holds the model, optimizer, iteration, best scores and
+every generator's state (data order, env budgets, nav sampling, dropout), so ``--resume``
+continues the same run. Under ``torchrun`` the rollout module is wrapped in
+DistributedDataParallel; rank 0 validates and writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+from torch import distributed as dist
+
+from vnla_tools import __version__
+from vnla_tools.agent.data import AgentData
+from vnla_tools.agent.env import EnvSettings, EpisodeBatch
+from vnla_tools.agent.evaluator import rollout_split, score
+from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
+from vnla_tools.agent.rollout import Rollout, RolloutMode
+from vnla_tools.agent.tasks import AgentTask
+from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
+from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import write_json, write_text
+from vnla_tools.io.dataroot import DataRoot
+
+CHECKPOINT_NAMES = ("last", "best_val_seen", "best_val_unseen", "best_combined")
+CSV_FIELDS = ("iteration", "elapsed_s", "lr", "train_loss", "train_nav_loss", "train_ask_loss", "train_success")
+
+
+class BatchOrder:
+    """Shuffled passes over n tasks; batches wrap around with a reshuffle (model_training.md §4)."""
+
+    def __init__(self, n: int, batch_size: int, rng: np.random.Generator) -> None:
+        self.n, self.batch_size, self.rng = n, batch_size, rng
+        self.order = rng.permutation(n)
+        self.pos = 0
+
+    def next(self) -> np.ndarray:
+        out = []
+        need = self.batch_size
+        while need:
+            take = self.order[self.pos : self.pos + need]
+            out.append(take)
+            self.pos += len(take)
+            need -= len(take)
+            if self.pos >= self.n:
+                self.order = self.rng.permutation(self.n)
+                self.pos = 0
+        return np.concatenate(out)
+
+    def state(self) -> dict[str, Any]:
+        return {"order": self.order.tolist(), "pos": self.pos, "rng": self.rng.bit_generator.state}
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.order = np.asarray(state["order"], dtype=np.int64)
+        self.pos = int(state["pos"])
+        self.rng.bit_generator.state = state["rng"]
+
+
+@dataclass
+class Generators:
+    """Every randomness source of a training process, each its own seeded generator."""
+
+    order: np.random.Generator
+    env: np.random.Generator
+    walk: np.random.Generator
+    sample: torch.Generator
+    dropout: torch.Generator
+
+    @classmethod
+    def seeded(cls, seed: int, rank: int, device: torch.device) -> "Generators":
+        dropout = torch.Generator(device=device)
+        dropout.manual_seed(seed * 1000 + rank + 1)
+        return cls(
+            order=np.random.default_rng([seed, rank, 0]),
+            env=np.random.default_rng([seed, rank, 1]),
+            walk=np.random.default_rng([seed, rank, 2]),
+            sample=torch.Generator().manual_seed(seed * 1000 + rank),
+            dropout=dropout,
+        )
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "env": self.env.bit_generator.state,
+            "walk": self.walk.bit_generator.state,
+            "sample": self.sample.get_state(),
+            "dropout": self.dropout.get_state(),
+        }
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.env.bit_generator.state = state["env"]
+        self.walk.bit_generator.state = state["walk"]
+        self.sample.set_state(state["sample"])
+        self.dropout.set_state(state["dropout"])
+
+
+@dataclass
+class TrainSummary:
+    run_dir: Path
+    iterations: int
+    best: dict[str, float]
+    wall_s: float
+    last_row: dict[str, Any] = field(default_factory=dict)
+
+
+class Trainer:
+    """One training process: data, model, optimizer, generators; :meth:`step` runs one batch."""
+
+    def __init__(
+        self,
+        config: dict[str, Any],
+        data: AgentData,
+        vocab: Vocab,
+        device: torch.device,
+        rank: int = 0,
+        world_size: int = 1,
+    ) -> None:
+        self.config, self.data, self.vocab, self.device = config, data, vocab, device
+        self.rank, self.world_size = rank, world_size
+        seed = config["seed"]
+        self.gens = Generators.seeded(seed, rank, device)
+        self.model = build_model(config, len(vocab), seed, device)
+        self.model.set_generator(self.gens.dropout)
+        self.rollout = Rollout(self.model, vocab, config)
+        self.engine: torch.nn.Module = self.rollout
+        if world_size > 1:
+            self.engine = torch.nn.parallel.DistributedDataParallel(self.rollout, find_unused_parameters=True)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config["lr"], weight_decay=config["weight_decay"])
+        self.settings = EnvSettings.from_config(config)
+        self.train_tasks = data.tasks("train")
+        self.train_budgets = np.asarray(data.time_budgets(self.train_tasks, "train"))
+        per_rank = max(1, config["batch_size"] // world_size)
+        self.order = BatchOrder(len(self.train_tasks), per_rank, self.gens.order)
+        self.sim = data.simulator()
+        self.iteration = 0
+        self.best = {"val_seen": -1.0, "val_unseen": -1.0, "combined": -1.0}
+        ask = "learned" if config["ask_baseline"] == "teacher" else config["ask_baseline"]
+        self.train_mode = RolloutMode("model", ask, train_conditions=True, nav_feedback=config["nav_feedback"], compute_loss=True)
+        self.manifest: dict[str, Any] = {}
+
+    def lr_at(self, iteration: int) -> float:
+        c = self.config
+        if iteration < c["start_lr_decay"]:
+            return c["lr"]
+        return c["lr"] * c["lr_decay_rate"] ** ((iteration - c["start_lr_decay"]) // c["decay_lr_every"] + 1)
+
+    def step(self) -> dict[str, float]:
+        """One batch: rollout with loss, one Adam step. Returns loss parts and batch success."""
+        idx = self.order.next()
+        tasks = [self.train_tasks[i] for i in idx]
+        batch = EpisodeBatch(self.sim, self.data.features, tasks, self.train_budgets[idx], self.settings, self.gens.env)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.lr_at(self.iteration)
+        self.model.train()
+        result = self.engine(batch, self.train_mode, self.gens.sample, self.gens.walk)
+        self.optimizer.zero_grad(set_to_none=True)
+        result.loss.backward()
+        self.optimizer.step()
+        self.iteration += 1
+        length = self.config["max_episode_length"]
+        return {
+            "loss": float(result.loss.detach()) / length,
+            "nav_loss": result.nav_loss / length,
+            "ask_loss": result.ask_loss / length,
+            "success": float(final_success(batch, self.config["success_radius"]).mean()),
+        }
+
+    def validate(self, split: str) -> dict[str, float]:
+        """Pass (i) training conditions (loss) and pass (ii) test conditions (scored) on ``split``."""
+        tasks = self.data.tasks(split)
+        cap = self.config["val_max_tasks"]
+        if cap and len(tasks) > cap:
+            tasks = tasks[:cap]
+        seed = self.config["seed"] + self.iteration
+        bs = self.config["batch_size"]
+        self.model.train()
+        _, loss = rollout_split(self.data, self.rollout, tasks, split, seed, self.train_mode, "model", bs, "train")
+        self.model.eval()
+        ask = self.train_mode.ask_policy
+        rows, _ = rollout_split(self.data, self.rollout, tasks, split, seed, RolloutMode("model", ask), "model", bs)
+        metrics = score(rows, self.config["success_radius"])
+        asks = np.mean([len(r["ask_steps"]) for r in rows])
+        return {"loss": loss, "success": metrics["success_rate"], "oracle": metrics["oracle_rate"], "nav_error": metrics["nav_error"], "asks": float(asks), "num": len(rows)}
+
+    # --- checkpoints -----------------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "iteration": self.iteration,
+            "best": dict(self.best),
+            "generators": self.gens.state(),
+            "order": self.order.state(),
+            "config": self.config,
+            "vocab": self.vocab.tokens,
+            "version": __version__,
+            "manifest": self.manifest,
+        }
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.iteration = int(state["iteration"])
+        self.best = dict(state["best"])
+        self.gens.load(state["generators"])
+        self.order.load(state["order"])
+
+
+def final_success(batch: EpisodeBatch, radius: float) -> np.ndarray:
+    """Per episode: final recorded viewpoint within ``radius`` of a goal of its last subtask, all subtasks reached."""
+    last = np.array([t[-1] for t in batch.trajectory])
+    t = batch.sim.tables
+    base = t.pair_base[t.scan_offset[batch.sim.scan_ix] + last]
+    goals = batch.goals[batch.rows, batch.n_subtasks - 1]
+    dist = np.where(goals >= 0, t.distances_flat[base[:, None] + np.maximum(goals, 0)], np.inf).min(axis=1)
+    return (dist <= radius) & (batch.subtask == batch.n_subtasks - 1)
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], fields: Sequence[str]) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(fields), extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(path, buffer.getvalue())
+
+
+def _distributed() -> tuple[int, int]:
+    """(rank, world size) from torchrun's environment, initialising the process group once."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1
+    if not dist.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() and os.environ.get("VNLA_DIST_BACKEND") != "gloo" else "gloo"
+        dist.init_process_group(backend)
+    return dist.get_rank(), dist.get_world_size()
+
+
+def train(
+    config: dict[str, Any],
+    root: DataRoot,
+    run_dir: Path,
+    device: str = "cpu",
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    on_log: Callable[[dict[str, Any]], None] | None = None,
+) -> TrainSummary:
+    """Train a model on ``root`` with ``config`` into ``run_dir`` (see module docstring)."""
+    rank, world = _distributed()
+    if device == "cuda" and world > 1:
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    dev = torch.device(device if device != "cuda" else f"cuda:{torch.cuda.current_device()}" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise DataError("--device cuda but no CUDA device is available", field="device")
+    run_dir = Path(run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    last_path = ckpt_dir / "last.pt"
+    state = None
+    if resume:
+        state = load_checkpoint(last_path)
+        config = dict(state["config"], n_iters=config["n_iters"])
+    elif last_path.exists() and not force:
+        raise DataError("run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir)
+    data = AgentData(root, config)
+    splits = ["train"] + list(config["val_splits"])
+    data.load_scans(splits)
+    vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
+    trainer = Trainer(config, data, vocab, dev, rank, world)
+    trainer.manifest = {"seed": config["seed"], "tool_version": __version__, "data": data.manifest(splits), "world_size": world}
+    if state is not None:
+        trainer.load(state)
+    csv_path = run_dir / "metrics.csv"
+    fields = list(CSV_FIELDS) + [f"{s}_{k}" for s in config["val_splits"] for k in ("loss", "success", "oracle", "nav_error", "asks")]
+    log_rows = [r for r in _csv_rows(csv_path) if int(r["iteration"]) <= trainer.iteration] if resume else []
+    if rank == 0:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            write_json(run_dir / "config.json", config)
+            write_vocab(vocab, run_dir / "vocab.txt")
+            write_json(run_dir / "manifest.json", trainer.manifest)
+        _write_csv(csv_path, log_rows, fields)
+    writer = _tensorboard(run_dir) if rank == 0 else None
+    start = time.perf_counter()
+    elapsed0 = float(log_rows[-1]["elapsed_s"]) if log_rows else 0.0
+    running: dict[str, float] = {}
+    bar = _progress(config["n_iters"], trainer.iteration, enabled=progress and rank == 0)
+    while trainer.iteration < config["n_iters"]:
+        parts = trainer.step()
+        for key, value in parts.items():
+            running[key] = running.get(key, 0.0) + value
+        running["n"] = running.get("n", 0.0) + 1
+        bar.update(1)
+        bar.set_postfix(loss=f"{running['loss'] / running['n']:.3f}", success=f"{running['success'] / running['n']:.2f}")
+        it = trainer.iteration
+        log_now = it % config["log_every"] == 0 or it == config["n_iters"]
+        save_now = it % config["save_every"] == 0 or it == config["n_iters"]
+        if log_now and rank == 0:
+            n = running.pop("n")
+            row: dict[str, Any] = {
+                "iteration": it,
+                "elapsed_s": round(elapsed0 + time.perf_counter() - start, 3),
+                "lr": trainer.lr_at(it - 1),
+                **{f"train_{k}": running[k] / n for k in ("loss", "nav_loss", "ask_loss", "success")},
+            }
+            running = {}
+            scores = {}
+            for split in config["val_splits"]:
+                result = trainer.validate(split)
+                scores[split] = result
+                row.update({f"{split}_{k}": v for k, v in result.items() if k != "num"})
+            _select_best(trainer, scores, ckpt_dir)
+            log_rows.append(row)
+            _write_csv(csv_path, log_rows, fields)
+            if writer is not None:
+                for key, value in row.items():
+                    if key != "iteration" and isinstance(value, (int, float)):
+                        writer.add_scalar(key, value, it)
+            if on_log is not None:
+                on_log(row)
+        elif log_now:
+            running = {}
+        if save_now and rank == 0:
+            save_checkpoint(trainer.state(), last_path)
+        if world > 1:
+            dist.barrier()
+    bar.close()
+    if rank == 0:
+        state = trainer.state()
+        state["finished"] = True
+        save_checkpoint(state, last_path)
+    return TrainSummary(run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {})
+
+
+def _select_best(trainer: Trainer, scores: dict[str, dict[str, float]], ckpt_dir: Path) -> None:
+    """Best checkpoints by validation success, strictly greater than the best so far (all start at −1)."""
+    candidates = {split: result["success"] for split, result in scores.items()}
+    total = sum(r["num"] for r in scores.values())
+    if total:
+        candidates["combined"] = sum(r["success"] * r["num"] for r in scores.values()) / total
+    for key, value in candidates.items():
+        if isinstance(value, float) and not math.isnan(value) and value > trainer.best.get(key, -1.0):
+            trainer.best[key] = value
+            save_checkpoint(trainer.state(), ckpt_dir / f"best_{key}.pt")
+
+
+def _tensorboard(run_dir: Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"))
+
+
+def _progress(total: int, initial: int, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, desc="train", dynamic_ncols=True)
