@@ -71,10 +71,37 @@ def mp_item(graph, implicit: bool = False) -> dict:
     return item
 
 
+def mp_n_item(graph) -> dict:
+    a, b, c = far_pair(graph)
+    path = graph.shortest_path(a, b) + graph.shortest_path(b, c)[1:] + graph.shortest_path(c, a)[1:]
+    return {
+        "scan": SCAN, "instr_id": 2, "instruction": "first find a bed . then find a sink . then find a tv .",
+        "start_viewpoint": a, "initial_heading": 0.0, "start_region": 0, "start_region_name": "kitchen",
+        "num_subtasks": 3, "goal_viewpoints_per_subtask": [[b], [c], [a]], "end_regions_per_subtask": [[1], [2], [0]],
+        "end_region_name_per_subtask": ["bedroom", "bathroom", "kitchen"], "object_name_per_subtask": ["bed", "sink", "tv"],
+        "object_indices_per_subtask": [[1], [2], [3]], "instruction_per_subtask": ["find a bed .", "find a sink .", "find a tv ."],
+        "source_path_ids": [1, 2, 3], "paths": [path],
+        "trajectories": [[[1, 0, 0], [0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0]]],
+    }
+
+
+def test_n_subtask_items(graphs):
+    item = mp_n_item(graphs[SCAN])
+    assert detect_task_format([item]) == "multipriority_n"
+    check_tasks([item], graphs)
+    off_path = next(vp for vp, node in zip(graphs[SCAN].ids, graphs[SCAN].is_node) if node and vp not in item["paths"][0])
+    bad = copy.deepcopy(item); bad["goal_viewpoints_per_subtask"][1] = [off_path]
+    assert graph_problems([bad], graphs, "multipriority_n")[0].field == "paths[0]"
+    bad = copy.deepcopy(item); bad["object_name_per_subtask"].pop()
+    assert graph_problems([bad], graphs, "multipriority_n")[0].field == "object_name_per_subtask"
+    bad = copy.deepcopy(item); bad["trajectories"][0].pop(1)
+    assert graph_problems([bad], graphs, "multipriority_n")[0].field == "trajectories[0]"
+
+
 def test_schemas_are_valid_draft7():
     import jsonschema
 
-    for kind in ("original", "transformed", "multipriority"):
+    for kind in ("original", "transformed", "multipriority", "multipriority_n"):
         jsonschema.Draft7Validator.check_schema(load_schema(kind))
     with pytest.raises(DataError):
         load_schema("nonsense")
@@ -222,7 +249,7 @@ def _mutate(value, data):
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(data=st.data(), kind=st.sampled_from(["original", "transformed", "multipriority"]))
+@given(data=st.data(), kind=st.sampled_from(["original", "transformed", "multipriority", "multipriority_n"]))
 def test_fast_checker_agrees_with_jsonschema(graphs, data, kind):
     import jsonschema
 
@@ -231,7 +258,7 @@ def test_fast_checker_agrees_with_jsonschema(graphs, data, kind):
 
     graph = graphs[SCAN]
     base = {"original": original_item, "transformed": lambda g: transform_original(original_item(g)),
-            "multipriority": lambda g: mp_item(g, implicit=True)}[kind](graph)
+            "multipriority": lambda g: mp_item(g, implicit=True), "multipriority_n": mp_n_item}[kind](graph)
     item = _mutate(copy.deepcopy(base), data)
     schema = _item_schema(kind)
     assert compile_schema(schema)(item) == jsonschema.Draft7Validator(schema).is_valid(item)

@@ -7,6 +7,8 @@ Three formats, each with a JSON Schema in ``data_specs/schemas/``:
   it (``instr_id``, ``instruction``, ``initial_heading``, ``start_viewpoint``, ``goal_viewpoints``).
 - ``multipriority`` (``multipriority.schema.json``): explicit, implicit (adds ``short_path_length``
   and ``long_path_length``) and NoRoom-MP items.
+- ``multipriority_n`` (``multipriority_n.schema.json``): the toolkit's N-subtask extension
+  (``num_subtasks`` and ``*_per_subtask`` lists instead of ``first_*`` / ``second_*``).
 
 :func:`read_tasks` checks the structure (schema); :func:`graph_problems` / :func:`check_tasks`
 check an item list against the navigation graphs (scans, viewpoints, edges, goals, stops).
@@ -14,7 +16,9 @@ check an item list against the navigation graphs (scans, viewpoints, edges, goal
 
 from __future__ import annotations
 
+import itertools
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -24,13 +28,16 @@ import jsonschema
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import write_json
 from vnla_tools.io.connectivity import NavGraph
+from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.labels import SPECS_DIR, accepted_objects
 from vnla_tools.io.schema_check import compile_schema
 
-TASK_KINDS = ("original", "transformed", "multipriority")
+TASK_KINDS = ("original", "transformed", "multipriority", "multipriority_n")
 SCHEMA_FILES = {"original": "asknav.schema.json", "transformed": "transformed.schema.json",
-                "multipriority": "multipriority.schema.json"}
+                "multipriority": "multipriority.schema.json", "multipriority_n": "multipriority_n.schema.json"}
 STOP = [0, 0, 0]
+TASK_FOLDERS = ("asknav", "noroom")
+_TASK_NAME = re.compile(rf"^({'|'.join(TASK_FOLDERS)})_({'|'.join(TASK_SPLITS)})\.json$")
 
 
 @dataclass(frozen=True)
@@ -58,7 +65,7 @@ def _item_schema(kind: str) -> dict[str, Any]:
 
 
 def detect_task_format(items: list[Any]) -> str:
-    """``original``, ``transformed`` or ``multipriority``, decided by the keys of the first item."""
+    """One of :data:`TASK_KINDS`, decided by the keys of the first item."""
     if not isinstance(items, list) or not items:
         raise DataError("expected a non-empty JSON list of tasks")
     first = items[0]
@@ -66,6 +73,8 @@ def detect_task_format(items: list[Any]) -> str:
         raise DataError("task 0: expected a JSON object")
     if "first_goal_viewpoints" in first or "second_goal_viewpoints" in first:
         return "multipriority"
+    if "goal_viewpoints_per_subtask" in first or "num_subtasks" in first:
+        return "multipriority_n"
     if "goal_viewpoints" in first or "initial_heading" in first:
         return "transformed"
     if "path_id" in first or "instructions" in first:
@@ -127,6 +136,16 @@ def parse_task_json(path: str | Path) -> list[Any]:
     if not isinstance(items, list):
         raise DataError("expected a JSON list of tasks", path=path)
     return items
+
+
+def find_task_files(root: DataRoot) -> list[Path]:
+    """Task files of a data root: ``asknav/``, ``noroom/`` and every ``mp/<type>/`` folder, named
+    ``<asknav|noroom>_<split>.json`` (the multi-priority agent reads MP splits under these names too)."""
+    folders = [root.path / kind for kind in TASK_FOLDERS]
+    mp = root.path / "mp"
+    if mp.is_dir():
+        folders += sorted(p for p in mp.iterdir() if p.is_dir())
+    return [p for folder in folders if folder.is_dir() for p in sorted(folder.glob("*.json")) if _TASK_NAME.match(p.name)]
 
 
 def read_tasks(path: str | Path, kind: str | None = None) -> list[dict[str, Any]]:
@@ -199,7 +218,7 @@ def _item_problem(item: dict[str, Any], kind: str, graph: NavGraph, objects: set
                 return key, f"unknown viewpoint '{vp}' in scan {graph.scan}"
     if len(item["trajectories"]) != len(paths):
         return "trajectories", f"{len(item['trajectories'])} trajectories for {len(paths)} paths"
-    stops = 2 if kind == "multipriority" else 1
+    stops = {"multipriority": 2, "multipriority_n": item.get("num_subtasks")}.get(kind, 1)
     for k, trajectory in enumerate(item["trajectories"]):
         if not trajectory or list(trajectory[-1]) != STOP or _stops(trajectory) != stops:
             return f"trajectories[{k}]", f"must contain {stops} stop action(s) [0, 0, 0], the last at the end"
@@ -225,16 +244,37 @@ def _item_problem(item: dict[str, Any], kind: str, graph: NavGraph, objects: set
     else:
         if item["start_viewpoint"] != start:
             return "start_viewpoint", "differs from the first node of the paths"
-        firsts, seconds = item["first_goal_viewpoints"], item["second_goal_viewpoints"]
-        if len(paths) != len(firsts) * len(seconds):
-            return "paths", f"{len(paths)} paths for {len(firsts)} x {len(seconds)} goal combinations"
-        for k, path in enumerate(paths):
-            g1, g2 = firsts[k // len(seconds)], seconds[k % len(seconds)]
-            if path[-1] != g2 or g1 not in path:
-                return f"paths[{k}]", f"path does not pass first goal {g1} and end at second goal {g2}"
-        for key in ("first_object_name", "second_object_name"):
-            if item[key] not in objects:
-                return key, f"'{item[key]}' is not an accepted object label"
+        return _multipriority_problem(item, kind, paths, objects)
+    return None
+
+
+def _multipriority_problem(item: dict[str, Any], kind: str, paths: list[list[str]],
+                           objects: set[str]) -> tuple[str, str] | None:
+    if kind == "multipriority":
+        goal_sets = [item["first_goal_viewpoints"], item["second_goal_viewpoints"]]
+        names = {"first_object_name": item["first_object_name"], "second_object_name": item["second_object_name"]}
+    else:
+        goal_sets = item["goal_viewpoints_per_subtask"]
+        n = item["num_subtasks"]
+        for key in ("goal_viewpoints_per_subtask", "end_regions_per_subtask", "end_region_name_per_subtask",
+                    "object_name_per_subtask", "object_indices_per_subtask", "instruction_per_subtask"):
+            if key in item and len(item[key]) != n:
+                return key, f"{len(item[key])} entries for {n} subtasks"
+        names = {f"object_name_per_subtask[{k}]": name for k, name in enumerate(item["object_name_per_subtask"])}
+    combinations = list(itertools.product(*goal_sets))
+    if len(paths) != len(combinations):
+        return "paths", f"{len(paths)} paths for {' x '.join(str(len(g)) for g in goal_sets)} goal combinations"
+    for k, (path, goals) in enumerate(zip(paths, combinations)):
+        position = 0
+        for goal in goals[:-1]:
+            position = path.index(goal, position) if goal in path[position:] else -1
+            if position < 0:
+                break
+        if position < 0 or path[-1] != goals[-1]:
+            return f"paths[{k}]", f"path does not pass the goals {', '.join(goals)} in order"
+    for key, name in names.items():
+        if name not in objects:
+            return key, f"'{name}' is not an accepted object label"
     return None
 
 
