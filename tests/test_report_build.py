@@ -1,0 +1,178 @@
+"""`vnla report` end to end on synthetic runs over a tiny two-level house (tables, figures, maps, index)."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from cli import vnla
+from test_report_support import rooms_of, write_data_root, write_run
+from vnla_tools.errors import DataError
+from vnla_tools.metrics import summarize_seeds
+from vnla_tools.report.build import build_report
+from vnla_tools.report.discover import discover_runs, run_episodes
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    base = tmp_path_factory.mktemp("report")
+    data = base / "data"
+    graph = write_data_root(data)
+    rooms = rooms_of(graph, data)
+    (data / "com").mkdir()
+    labels = [f"item {k}" for k in range(12)]
+    torch.save(torch.rand(12, 12, generator=torch.Generator().manual_seed(0)), data / "com" / "tiny.pt")
+    (data / "com" / "tiny.labels.txt").write_text("".join(f"{x}\n" for x in labels))
+    runs = base / "runs"
+    write_run(runs, "baseline", graph, rooms, "asknav", data, n=8, skill=0.6)
+    write_run(runs, "with_com", graph, rooms, "asknav", data, n=8, skill=0.7,
+              config_extra={"com": {"path": "com/tiny"}, "label": "With COM"})
+    write_run(runs, "explicit", graph, rooms, "explicit", data, n=8)
+    write_run(runs, "implicit", graph, rooms, "implicit", data, n=8)
+    out = base / "reports"
+    result = build_report([runs], out, maps_per_outcome=1)
+    return base, runs, out, result
+
+
+def test_report_writes_every_part(built) -> None:
+    _, _, out, result = built
+    assert result.runs == ["baseline", "explicit", "implicit", "with_com"]
+    assert result.tables == ["asknav_test", "explicit_explicit_test", "implicit_implicit_test"]
+    for name in result.tables:
+        for suffix in (".md", ".tex", ".csv"):
+            assert (out / "tables" / f"{name}{suffix}").is_file()
+    for run in result.runs:
+        assert (out / "figures" / f"{run}_test_help.png").is_file()
+        assert (out / "figures" / f"{run}_test_reasons.png").is_file()
+        assert (out / "metrics" / run / "test_seen.json").is_file()
+        assert len(list((out / "maps" / run).glob("*.png"))) == 2  # one success, one failure
+    assert (out / "figures" / "with_com_com.png").is_file()
+    assert not (out / "figures" / "baseline_com.png").exists()
+    for png in out.rglob("*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    manifest = json.loads((out / "report.json").read_text())
+    assert sorted(manifest["files"]) == manifest["files"] and "index.md" in manifest["files"]
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_index_links_resolve(built) -> None:
+    _, _, out, _ = built
+    text = (out / "index.md").read_text()
+    links = re.findall(r"\]\(([^)]+)\)", text)
+    assert len(links) >= 3 * 3 + 4 * 2 + 1 + 4 * 2
+    for link in links:
+        assert (out / link).is_file(), link
+    assert "With COM" in text and "d <= 2 m" in text
+
+
+def test_original_table_layout_and_values(built) -> None:
+    _, runs, out, _ = built
+    md = (out / "tables" / "asknav_test.md").read_text().splitlines()
+    header = md[2]
+    assert header.startswith("| Model | Success Rate (%) | Oracle Success Rate (%) | Room Success Rate (%) |")
+    blocks = [i for i, line in enumerate(md) if line.startswith("| **")]
+    assert [md[i].split("|")[1].strip() for i in blocks] == ["**Seen**", "**Unseen**"]
+    assert [line.split("|")[1].strip() for line in md[blocks[0] + 1 : blocks[1]]] == ["baseline", "With COM"]
+    episodes = run_episodes(discover_runs([runs / "baseline"])[0])
+    expected = summarize_seeds(episodes[episodes["split"] == "test_unseen"])
+    rows = list(csv.DictReader((out / "tables" / "asknav_test.csv").open()))
+    row = next(r for r in rows if r["model"] == "baseline" and r["split"] == "test_unseen")
+    assert float(row["success_rate"]) == pytest.approx(expected["mean"]["success_rate"])
+    assert float(row["nav_error_std"]) == pytest.approx(expected["std"]["nav_error"])
+    cell = f"{100 * expected['mean']['success_rate']:.2f} ± {100 * expected['std']['success_rate']:.2f}"
+    assert cell in md[blocks[1] + 1]
+    tex = (out / "tables" / "asknav_test.tex").read_text()
+    assert r"\multicolumn{10}{c}{Seen}" in tex and r"Success Rate (\%)" in tex and r"$\pm$" in tex
+
+
+def test_mp_tables_have_metric_rows_and_split_columns(built) -> None:
+    _, _, out, _ = built
+    explicit = (out / "tables" / "explicit_explicit_test.md").read_text().splitlines()
+    assert explicit[2] == "| Metric | Test Seen | Test Unseen |"
+    names = [line.split("|")[1].strip() for line in explicit[4:]]
+    assert names[:10] == [
+        "Task Success Rate (%)", "First Success Rate (%)", "Second Success Rate (%)",
+        "First-succeed-second-fail Rate (%)", "First-fail-second-succeed Rate (%)", "Both-fail Rate (%)",
+        "First Room Success Rate (%)", "Second Room Success Rate (%)", "Length (m)", "Steps",
+    ]
+    implicit = (out / "tables" / "implicit_implicit_test.md").read_text()
+    assert "| Wrong-order Success Rate (%) |" in implicit and "| Successful Step Savings |" in implicit
+
+
+def test_recorded_metrics_keep_radius_and_comparison(built) -> None:
+    _, _, out, _ = built
+    saved = json.loads((out / "metrics" / "explicit" / "test_unseen.json").read_text())
+    assert saved["radius"] == 2.0 and saved["comparison"] == "<=" and saved["seeds"] == [1, 2]
+    assert set(saved["per_seed"]) == {"1", "2"} and "both_succeed_rate" in saved["mean"]
+
+
+def test_rebuild_is_deterministic_and_drops_stale_files(built, tmp_path) -> None:
+    base, runs, out, _ = built
+    one = tmp_path / "one"
+    build_report([runs / "baseline"], one, maps_per_outcome=1)
+    first = {p.relative_to(one): hashlib.sha256(p.read_bytes()).hexdigest() for p in one.rglob("*") if p.is_file()}
+    build_report([runs / "baseline"], tmp_path / "two", maps_per_outcome=1)
+    two = tmp_path / "two"
+    second = {p.relative_to(two): hashlib.sha256(p.read_bytes()).hexdigest() for p in two.rglob("*") if p.is_file()}
+    assert first == second
+    build_report([runs / "baseline"], one, maps_per_outcome=0)
+    assert not (one / "maps").exists() or not list((one / "maps").rglob("*.png"))
+    assert (one / "tables" / "asknav_test.md").is_file()
+
+
+def test_discovery_is_tolerant(tmp_path) -> None:
+    base = tmp_path
+    data = base / "data"
+    graph = write_data_root(data)
+    rooms = rooms_of(graph, data)
+    runs = base / "runs"
+    plain = write_run(runs, "plain", graph, rooms, "asknav", data, seeds=(1,), n=3)
+    (plain / "config.json").unlink()  # eval/<split>/ without config: the folder above eval/
+    deep = write_run(runs, "group/deep", graph, rooms, "noroom", data, seeds=(1,), n=3)
+    (deep / "eval").rename(deep / "evaluations")  # config.json found upwards
+    found = discover_runs([runs])
+    assert [r.name for r in found] == ["group/deep", "plain"]
+    assert [len(r.episode_files) for r in found] == [2, 2]
+    assert found[0].slug == "group_deep" and found[0].config["task_kind"] == "noroom"
+    with pytest.raises(DataError, match="does not exist"):
+        discover_runs([base / "missing"])
+
+
+def test_bad_episode_file_is_a_data_error(tmp_path) -> None:
+    folder = tmp_path / "runs" / "broken" / "eval" / "test_seen"
+    folder.mkdir(parents=True)
+    (folder / "episodes.parquet").write_bytes(b"not parquet")
+    with pytest.raises(DataError, match="episodes.parquet"):
+        build_report([tmp_path / "runs"], tmp_path / "out")
+    assert not (tmp_path / "out" / "index.md").exists()
+
+
+def test_cli_report(built, tmp_path) -> None:
+    _, runs, _, _ = built
+    result = CliRunner().invoke(vnla, ["report", "--runs", str(runs / "implicit"), "--out", str(tmp_path / "r"),
+                                       "--maps", "0", "--radius", "3.0", "--comparison", "<"])
+    assert result.exit_code == 0, result.output
+    assert "1 run(s), 1 table(s)" in result.output
+    saved = json.loads((tmp_path / "r" / "metrics" / "implicit" / "test_seen.json").read_text())
+    assert saved["radius"] == 3.0 and saved["comparison"] == "<"
+    bad = CliRunner().invoke(vnla, ["report", "--runs", str(tmp_path / "none")])
+    assert isinstance(bad.exception, DataError)
+
+
+def test_mixed_runs_folder_sorted_and_unique(tmp_path) -> None:
+    data = tmp_path / "data"
+    graph = write_data_root(data)
+    rooms = rooms_of(graph, data)
+    a = write_run(tmp_path / "a", "same", graph, rooms, "asknav", data, seeds=(1,), n=2)
+    b = write_run(tmp_path / "b", "same", graph, rooms, "asknav", data, seeds=(1,), n=2)
+    found = discover_runs([tmp_path / "a", tmp_path / "b"])
+    assert [r.name for r in found] == ["same", "same-2"] and {r.path for r in found} == {a, b}
+    assert np.all([len(r.episode_files) == 2 for r in found])

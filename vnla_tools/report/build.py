@@ -1,0 +1,341 @@
+"""``vnla report``: tables, figures, episode maps and an ``index.md`` for every evaluated run.
+
+Metrics are recomputed from each run's ``episodes.parquet`` (the evaluator's ``metrics.json`` only
+supplies the success radius and comparison it used). Every file is written atomically; a file
+listed by the previous report in ``report.json`` and not produced again is removed, so the folder
+always holds exactly one report. Same inputs -> same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import pandas as pd
+
+from vnla_tools.com.figures import plot_com_heatmap
+from vnla_tools.com.outputs import ComPaths, load_com
+from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import atomic_output, dumps_json, write_bytes, write_text
+from vnla_tools.io.connectivity import NavGraph, load_graphs
+from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.metrics import (
+    DEFAULT_RADIUS,
+    ask_reason_breakdown,
+    help_histogram,
+    jsonable,
+    per_episode,
+    summarize_seeds,
+)
+from vnla_tools.report.discover import Run, discover_runs, run_episodes
+from vnla_tools.report.figures import plot_help_histogram, plot_reason_breakdown
+from vnla_tools.report.maps import plot_episode_map, sample_episodes, viewpoint_rooms
+from vnla_tools.report.tables import (
+    ORIGINAL_COLUMNS,
+    Table,
+    mp_table,
+    original_table,
+    split_order,
+    split_parts,
+    split_title,
+    to_csv,
+    to_latex,
+    to_markdown,
+)
+
+MANIFEST = "report.json"
+DATA_KEYS = ("data_root", "data", "data_dir")
+COM_KEYS = ("path", "file", "prefix", "com", "matrix")
+
+
+@dataclass
+class RunReport:
+    """What the report computed for one run."""
+
+    run: Run
+    radius: float
+    comparison: str
+    summaries: dict[str, dict[str, Any]]  # split -> summarize_seeds output
+    figures: list[tuple[str, Path]] = field(default_factory=list)  # (caption, path)
+    maps: list[tuple[str, Path]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class ReportResult:
+    """Paths written by :func:`build_report`."""
+
+    out: Path
+    index: Path
+    files: list[Path]
+    runs: list[str]
+    tables: list[str]
+    notes: list[str]
+
+
+def _data_root(run: Run, fallback: Path | None) -> DataRoot | None:
+    for key in DATA_KEYS:
+        value = run.config.get(key)
+        if isinstance(value, str) and value:
+            for candidate in (Path(value), run.path / value):
+                if (candidate / "connectivity").is_dir():
+                    return DataRoot(candidate)
+    if fallback is not None and (Path(fallback) / "connectivity").is_dir():
+        return DataRoot(Path(fallback))
+    return None
+
+
+def _scoring(run: Run, radius: float | None, comparison: str | None) -> tuple[float, str]:
+    recorded = run.recorded_metrics()
+    if radius is None:
+        radius = next((float(m["radius"]) for m in recorded if isinstance(m.get("radius"), (int, float))), None)
+    if radius is None and isinstance(run.config.get("success_radius"), (int, float)):
+        radius = float(run.config["success_radius"])
+    if comparison is None:
+        comparison = next((m["comparison"] for m in recorded if m.get("comparison") in ("<=", "<")), "<=")
+    return (DEFAULT_RADIUS if radius is None else radius), comparison
+
+
+def _com_source(run: Run, root: DataRoot | None) -> Path | None:
+    setting = run.config.get("com")
+    if not setting:
+        return None
+    if isinstance(setting, str):
+        values = [setting]
+    else:
+        values = [setting.get(k) for k in COM_KEYS] if isinstance(setting, dict) else []
+    bases = [Path("."), run.path] + ([root.path, root.com_dir] if root is not None else [])
+    for value in values:
+        if not isinstance(value, str) or not value:
+            continue
+        for base in bases:
+            candidate = base / value
+            if candidate.suffix == ".pt" and candidate.is_file():
+                return candidate
+            if Path(str(candidate) + ".pt").is_file():
+                return candidate
+    return None
+
+
+def _phases(splits: Sequence[str]) -> dict[str, list[str]]:
+    """phase -> its splits, in order (``test`` -> [test_seen, test_unseen])."""
+    phases: dict[str, list[str]] = {}
+    for split in splits:
+        phases.setdefault(split_parts(split)[0], []).append(split)
+    return phases
+
+
+def _report_run(
+    run: Run,
+    out: Path,
+    data: Path | None,
+    radius: float | None,
+    comparison: str | None,
+    maps_per_outcome: int,
+    map_seed: int,
+    written: list[Path],
+) -> RunReport:
+    episodes = run_episodes(run)
+    radius, comparison = _scoring(run, radius, comparison)
+    root = _data_root(run, data)
+    graphs: dict[str, NavGraph] | None = None
+    notes: list[str] = []
+    if root is not None:
+        graphs = load_graphs(root, sorted(episodes["scan"].astype(str).unique()))
+    else:
+        notes.append("no data root with connectivity graphs (config `data_root` or `--data`): no episode maps")
+    splits = sorted(episodes["split"].astype(str).unique(), key=split_order)
+    by_split = {s: episodes[episodes["split"] == s].reset_index(drop=True) for s in splits}
+    summaries = {s: summarize_seeds(by_split[s], radius, comparison, graphs=graphs) for s in splits}
+    report = RunReport(run, radius, comparison, summaries, notes=notes)
+    for split, summary in summaries.items():
+        path = out / "metrics" / run.slug / f"{split}.json"
+        write_text(path, dumps_json(jsonable(summary)))
+        written.append(path)
+
+    for phase, members in _phases(splits).items():
+        hists = {split_title(s): help_histogram(by_split[s]) for s in members}
+        if not any(h["n_asks"] for h in hists.values()):
+            notes.append(f"{phase}: no help requests, no histogram")
+            continue
+        path = out / "figures" / f"{run.slug}_{phase}_help.png"
+        plot_help_histogram(hists, path, f"Percentage of help requests over normalised time\n{run.label}")
+        report.figures.append((f"Help requests over normalised time, {run.label} ({split_title(phase)})", path))
+        written.append(path)
+        reasons = {split_title(s): ask_reason_breakdown(by_split[s]) for s in members}
+        if any(r["n_recorded"] for r in reasons.values()):
+            path = out / "figures" / f"{run.slug}_{phase}_reasons.png"
+            plot_reason_breakdown(reasons, path, f"Help requests by the asking teacher's reason: {run.label}")
+            report.figures.append((f"Help requests by asking reason, {run.label} ({split_title(phase)})", path))
+            written.append(path)
+        else:
+            notes.append(f"{phase}: no asking reasons recorded")
+
+    com = _com_source(run, root)
+    if com is not None:
+        path = out / "figures" / f"{run.slug}_com.png"
+        prefix = com.with_suffix("") if com.suffix == ".pt" else com
+        built = ComPaths(prefix).png
+        if built.is_file():  # build-com already drew this matrix's heatmap
+            write_bytes(path, built.read_bytes())
+        else:
+            matrix, labels = load_com(com)
+            with atomic_output(path) as tmp:
+                plot_com_heatmap(matrix.numpy(), labels, tmp, title=f"COM used by {run.label} ({com.name})")
+        report.figures.append((f"COM heatmap ({com.name})", path))
+        written.append(path)
+    elif run.config.get("com"):
+        notes.append("the config names a COM but its file was not found: no heatmap")
+
+    if graphs is not None and maps_per_outcome > 0:
+        report.maps = _maps(run, episodes, splits, root, graphs, radius, comparison, out, maps_per_outcome, map_seed)
+        written.extend(p for _, p in report.maps)
+    return report
+
+
+def _maps(
+    run: Run,
+    episodes: pd.DataFrame,
+    splits: Sequence[str],
+    root: DataRoot | None,
+    graphs: dict[str, NavGraph],
+    radius: float,
+    comparison: str,
+    out: Path,
+    per_outcome: int,
+    seed: int,
+) -> list[tuple[str, Path]]:
+    last_phase = split_parts(splits[-1])[0]
+    pool = episodes[episodes["split"].map(lambda s: split_parts(str(s))[0] == last_phase)]
+    pool = pool[pool["seed"] == pool["seed"].min()].reset_index(drop=True)
+    scored = per_episode(pool, radius, comparison, graphs=graphs)
+    maps = []
+    rooms_by_scan: dict[str, dict[str, str]] = {}
+    for position in sample_episodes(scored["task_success"].astype(bool).tolist(), per_outcome, seed):
+        row = pool.iloc[position].to_dict()
+        scan = str(row["scan"])
+        if scan not in rooms_by_scan:
+            rooms_by_scan[scan] = viewpoint_rooms(root, scan, episodes[episodes["scan"] == scan])
+        outcome = "success" if scored.loc[position, "task_success"] else "failure"
+        name = f"{row['split']}_{outcome}_{row['task_id']}_seed{row['seed']}".replace("/", "_")
+        path = out / "maps" / run.slug / f"{name}.png"
+        title = (f"{run.label} — task {row['task_id']} ({row['task_type']}, {row['split']}, seed {row['seed']}): "
+                 f"{outcome}, {len(row['trajectory']) - 1} steps, scan {scan}")
+        plot_episode_map(graphs[scan], row, rooms_by_scan[scan], path, title)
+        maps.append((f"{outcome}: task {row['task_id']} ({row['split']})", path))
+    return maps
+
+
+def _tables(reports: Sequence[RunReport]) -> list[Table]:
+    original: dict[tuple[str, str], list[tuple[str, dict[str, Any]]]] = {}
+    tables = []
+    for rep in reports:
+        per_phase: dict[tuple[str, str], dict[str, Any]] = {}
+        for split, summary in rep.summaries.items():
+            phase, _ = split_parts(split)
+            per_phase.setdefault((summary["task_type"], phase), {})[split] = summary
+        for (task_type, phase), by_split in sorted(per_phase.items()):
+            if task_type in ORIGINAL_COLUMNS:
+                original.setdefault((task_type, phase), []).append((rep.run.label, by_split))
+            else:
+                name = f"{rep.run.slug}_{task_type}_{phase}"
+                tables.append(mp_table(name, rep.run.label, task_type, by_split))
+    for (task_type, phase), models in sorted(original.items()):
+        tables.append(original_table(f"{task_type}_{phase}", task_type, phase, models))
+    return sorted(tables, key=lambda t: t.name)
+
+
+def _rel(path: Path, out: Path) -> str:
+    return Path(os.path.relpath(path, out)).as_posix()
+
+
+def _index(out: Path, reports: Sequence[RunReport], tables: Sequence[Table]) -> str:
+    lines = ["# VNLA report", "", "Generated by `vnla report` from the runs' `episodes.parquet` files. "
+             "Rates in %, lengths in metres; a cell with several seeds reads mean ± std over seeds. "
+             "Per-split metrics (with 1.95·SEM) are in `metrics/<run>/<split>.json`.", "", "## Runs", "",
+             "| run | folder | task types | splits | seeds | episodes | success radius |", "|---|---|---|---|---|---|---|"]
+    for rep in reports:
+        types = sorted({s["task_type"] for s in rep.summaries.values() if s["task_type"]})
+        seeds = sorted({seed for s in rep.summaries.values() for seed in s["seeds"]})
+        count = sum(m["num"] for s in rep.summaries.values() for m in s["per_seed"].values())
+        lines.append(f"| {rep.run.label} | `{_rel(rep.run.path, out)}` | {', '.join(types)} | "
+                     f"{', '.join(rep.summaries)} | {len(seeds)} | {count} | d {rep.comparison} {rep.radius:g} m |")
+    lines += ["", "## Tables", ""]
+    for table in tables:
+        stem = f"tables/{table.name}"
+        lines += [f"### {table.name}", "", f"[Markdown]({stem}.md) · [LaTeX]({stem}.tex) · [CSV]({stem}.csv)", "",
+                  to_markdown(table)]
+    for rep in reports:
+        lines += [f"## {rep.run.label}", ""]
+        for caption, path in rep.figures:
+            lines += [f"**{caption}**", "", f"![{caption}]({_rel(path, out)})", ""]
+        if rep.maps:
+            lines += ["Episode maps:", ""]
+            lines += [f"- [{caption}]({_rel(path, out)})" for caption, path in rep.maps]
+            lines.append("")
+        for note in rep.notes:
+            lines.append(f"- note: {note}")
+        if rep.notes:
+            lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _previous_files(out: Path) -> list[str]:
+    path = out / MANIFEST
+    if not path.is_file():
+        return []
+    try:
+        files = json.loads(path.read_text(encoding="utf-8")).get("files", [])
+    except (json.JSONDecodeError, AttributeError):
+        return []
+    return [f for f in files if isinstance(f, str)]
+
+
+def build_report(
+    runs: Sequence[str | Path] | None = None,
+    out: str | Path = "reports",
+    data: str | Path | None = None,
+    radius: float | None = None,
+    comparison: str | None = None,
+    maps_per_outcome: int = 2,
+    map_seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> ReportResult:
+    """Write the report of every run under ``runs`` (default ``./runs``) into ``out``.
+
+    ``data`` is the data root for maps when a run's config names none; ``radius``/``comparison``
+    override what each run's ``metrics.json`` recorded (else 2.0 m, ``<=``).
+    """
+    out = Path(out)
+    found = discover_runs(runs)
+    if not found:
+        where = ", ".join(str(r) for r in (runs or ["runs"]))
+        raise DataError(f"no episodes.parquet found under {where}")
+    written: list[Path] = []
+    reports = []
+    for run in found:
+        if progress is not None:
+            progress(f"report: {run.name}")
+        reports.append(_report_run(run, out, None if data is None else Path(data), radius, comparison,
+                                   maps_per_outcome, map_seed, written))
+    tables = _tables(reports)
+    for table in tables:
+        for suffix, render in ((".md", to_markdown), (".tex", to_latex), (".csv", to_csv)):
+            path = out / "tables" / f"{table.name}{suffix}"
+            write_text(path, render(table))
+            written.append(path)
+    index = out / "index.md"
+    write_text(index, _index(out, reports, tables))
+    written.append(index)
+    names = sorted({_rel(p, out) for p in written})
+    for stale in sorted(set(_previous_files(out)) - set(names)):
+        target = out / stale
+        if target.is_file() and ".." not in Path(stale).parts:
+            target.unlink()
+    write_text(out / MANIFEST, dumps_json({"files": names, "runs": [r.run.name for r in reports]}))
+    notes = [f"{r.run.name}: {n}" for r in reports for n in r.notes]
+    return ReportResult(out, index, [out / n for n in names], [r.run.name for r in reports],
+                        [t.name for t in tables], notes)
