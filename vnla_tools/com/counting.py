@@ -2,8 +2,8 @@
 
 Every region of every house becomes one row of a boolean incidence matrix ``X`` (region x object
 type: "type present in this region"). Counting each ordered pair of types once per region,
-including ``i = j``, is then the matrix product ``X^T X``; room-object counts are
-``onehot(room)^T X``.
+including ``i = j``, is then the matrix product ``X^T X`` (sparse: a region holds few of the 289
+types); room-object counts are a bincount of (room, type) over the non-zeros of ``X``.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from scipy import sparse
 
 RO_COUNTS = ("regions", "houses")
 
@@ -46,15 +47,13 @@ def stack_incidences(parts: Sequence[Incidence], n_types: int) -> Incidence:
     )
 
 
-def _exact_product(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Integer matrix product of 0/1 matrices through float64 BLAS (exact below 2**53)."""
-    return np.rint(left.astype(np.float64) @ right.astype(np.float64)).astype(np.int64)
-
-
 def cooccurrence_counts(incidence: Incidence) -> np.ndarray:
-    """``C[i, j]`` = number of regions containing both types ``i`` and ``j``; ``C[i, i]`` = regions with ``i``."""
-    x = incidence.objects
-    return _exact_product(x.T, x)
+    """``C[i, j]`` = number of regions containing both types ``i`` and ``j``; ``C[i, i]`` = regions with ``i``.
+
+    Computed as the sparse product ``X^T X`` (single-threaded, exact int64).
+    """
+    x = sparse.csr_matrix(incidence.objects, dtype=np.int64)
+    return np.asarray((x.T @ x).toarray(), dtype=np.int64)
 
 
 def room_object_counts(incidence: Incidence, n_rooms: int, per: str = "regions") -> np.ndarray:
@@ -63,17 +62,14 @@ def room_object_counts(incidence: Incidence, n_rooms: int, per: str = "regions")
     """
     if per not in RO_COUNTS:
         raise ValueError(f"unknown room-object count {per!r} (expected one of {', '.join(RO_COUNTS)})")
-    x = incidence.objects
-    if per == "regions":
-        onehot = np.zeros((len(incidence.rooms), n_rooms), dtype=bool)
-        onehot[np.arange(len(incidence.rooms)), incidence.rooms] = True
-        return _exact_product(onehot.T, x)
-    groups = incidence.houses * n_rooms + incidence.rooms
-    n_houses = int(incidence.houses.max()) + 1 if len(groups) else 0
-    onehot = np.zeros((len(groups), n_houses * n_rooms), dtype=bool)
-    onehot[np.arange(len(groups)), groups] = True
-    present = _exact_product(onehot.T, x) > 0
-    return present.reshape(n_houses, n_rooms, x.shape[1]).sum(axis=0, dtype=np.int64)
+    n_types = incidence.n_types
+    region, types = np.nonzero(incidence.objects)
+    rooms = incidence.rooms[region]
+    if per == "houses":
+        keys = np.unique((incidence.houses[region] * n_rooms + rooms) * n_types + types)
+        rooms, types = (keys // n_types) % n_rooms, keys % n_types
+    counts = np.bincount(rooms * n_types + types, minlength=n_rooms * n_types)
+    return counts.reshape(n_rooms, n_types).astype(np.int64)
 
 
 def rooms_as_items(counts: np.ndarray, room_object: np.ndarray) -> np.ndarray:
