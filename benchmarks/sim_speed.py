@@ -20,6 +20,7 @@ import numpy as np
 from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.io.dataroot import resolve_data_root
 from vnla_tools.nav.sim import CANDIDATE_COS, BatchSimulator
+from vnla_tools.nav.teacher import teacher_trajectories_batch, teacher_trajectory
 
 INC = math.pi / 6
 
@@ -115,11 +116,52 @@ def time_python(scans: list[PyScan], start: tuple, actions: list[list]) -> tuple
     return time.perf_counter() - t0, [e.vp for e in episodes]
 
 
+def teacher_tasks(graphs: dict[str, NavGraph], n: int, rng: np.random.Generator) -> tuple[list, list, list, list]:
+    """``n`` random (scan, start, heading, [goals]) tasks with 1-3 reachable goals each."""
+    scans, starts_, headings, goal_sets = [], [], [], []
+    names = list(graphs)
+    while len(scans) < n:
+        g = graphs[names[rng.integers(len(names))]]
+        nodes = np.flatnonzero(g.is_node)
+        start = int(rng.choice(nodes))
+        reach = nodes[np.isfinite(g.distances[start, nodes]) & (nodes != start)]
+        if not len(reach):
+            continue
+        goals = rng.choice(reach, size=min(len(reach), int(rng.integers(1, 4))), replace=False)
+        scans.append(g.scan)
+        starts_.append(g.ids[start])
+        headings.append(float(rng.integers(12)) * INC)
+        goal_sets.append([[g.ids[i] for i in goals]])
+    return scans, starts_, headings, goal_sets
+
+
+def time_teacher(graphs: dict[str, NavGraph], sim: BatchSimulator, n: int, n_single: int, rng: np.random.Generator) -> None:
+    """Teacher rollouts per second: one batch vs one call per trajectory (same tasks, same results)."""
+    scans, starts_, headings, goal_sets = teacher_tasks(graphs, n, rng)
+    t0 = time.perf_counter()
+    batch = teacher_trajectories_batch(sim, scans, starts_, headings, goal_sets)
+    t_batch = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    single = [teacher_trajectory(graphs[scans[i]], starts_[i], headings[i], goal_sets[i][0]) for i in range(n_single)]
+    t_single = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    reused = [teacher_trajectories_batch(sim, scans[i : i + 1], starts_[i : i + 1], headings[i : i + 1], goal_sets[i : i + 1])[0] for i in range(n_single)]
+    t_reused = time.perf_counter() - t0
+    if single != batch[:n_single] or reused != single:
+        raise SystemExit("batched and one-by-one teacher rollouts disagree")
+    actions = sum(len(a) for a, _ in batch)
+    print(f"teacher: {n} rollouts ({actions} actions) in one batch: {n / t_batch:,.0f} rollouts/s; "
+          f"one by one: {n_single / t_single:,.0f} rollouts/s (teacher_trajectory), "
+          f"{n_single / t_reused:,.0f} rollouts/s (reused simulator); "
+          f"batch speed-up {t_single / n_single * n / t_batch:.0f}x / {t_reused / n_single * n / t_batch:.0f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--teacher", type=int, default=20000, help="teacher rollouts in the batch timing")
     args = parser.parse_args()
     graphs = load_graphs(resolve_data_root(args.data))
     t0 = time.perf_counter()
@@ -148,6 +190,7 @@ def main() -> None:
             raise SystemExit("baseline and BatchSimulator disagree")
         fast, fast_read, slow = steps * batch / best[0], steps * batch / best[1], base_steps * batch / best[2]
         print(f"{batch:>6} {fast:>14,.0f} {fast_read:>14,.0f} {slow:>15,.0f} {fast / slow:>6.1f}x {fast_read / slow:>11.1f}x")
+    time_teacher(graphs, sim, args.teacher, 200, rng)
 
 
 if __name__ == "__main__":

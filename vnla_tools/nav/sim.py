@@ -5,12 +5,14 @@ discretised, so the navigable list depends only on (viewpoint, view index). It i
 for all 36 views of every viewpoint when the simulator is built (:class:`NavTables`); a batch step
 is then a handful of numpy gathers, with no per-episode Python loop.
 
-Array interface (length-B numpy arrays, refreshed after every call that changes the state):
-``scan_ix`` (index into ``scans``), ``viewpoint_ix`` (list position in the scan's connectivity
-file), ``global_ix`` (row in the stacked tables), ``view_index``, ``heading``, ``elevation``,
-``step``, and the navigable list padded to ``K`` columns: ``nav_ix`` [B, K] (viewpoint_ix, -1
-padded, column 0 = current viewpoint), ``nav_count`` [B], ``nav_mask`` [B, K], ``nav_rel_heading``,
-``nav_rel_elevation``, ``nav_rel_distance`` [B, K] (0 in padded columns).
+Array interface (numpy, length B, replaced by every call that changes the state; never write
+into them): ``scan_ix`` (index into ``scans``), ``viewpoint_ix`` (list position in the scan's
+connectivity file), ``global_ix`` (row in the stacked tables), ``view_index``, ``heading``,
+``elevation``, ``step``, ``nav_count``, and the navigable list padded to ``K`` columns:
+``nav_ix`` [B, K] (int32 viewpoint_ix, -1 padded, column 0 = current viewpoint), ``nav_mask``,
+``nav_rel_heading``, ``nav_rel_elevation``, ``nav_rel_distance`` [B, K] (float32, 0 padded).
+A step gathers one packed record per episode; the ``nav_*`` arrays are views into it (made on
+attribute access), ``heading``/``elevation`` are looked up from ``view_index`` on access.
 """
 
 from __future__ import annotations
@@ -298,9 +300,17 @@ class BatchSimulator:
         self.global_ix = global_ix
         self.viewpoint_ix = viewpoint_ix
         self.view_index = view_index
-        self.heading = t.view_heading[view_index]
-        self.elevation = t.view_elevation[view_index]
         self.nav_count = t.view_count[row]
+
+    @property
+    def heading(self) -> np.ndarray:
+        """[B] camera heading in radians, a multiple of 30 deg in [0, 2*pi)."""
+        return self.tables.view_heading[self.view_index]
+
+    @property
+    def elevation(self) -> np.ndarray:
+        """[B] camera elevation in radians: -pi/6, 0 or +pi/6."""
+        return self.tables.view_elevation[self.view_index]
 
     # The navigable arrays are views into the per-episode records gathered by the last step.
 
