@@ -10,6 +10,12 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on clean exit it replaces ``path``.
@@ -29,6 +35,7 @@ def atomic_outputs(paths: Sequence[str | Path]) -> Iterator[list[Path]]:
         for target in targets:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
             os.close(fd)
             temps.append(Path(name))
         yield temps
