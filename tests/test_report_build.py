@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import re
 from pathlib import Path
@@ -115,17 +114,16 @@ def test_recorded_metrics_keep_radius_and_comparison(built) -> None:
 
 
 def test_rebuild_is_deterministic_and_drops_stale_files(built, tmp_path) -> None:
-    base, runs, out, _ = built
-    one = tmp_path / "one"
-    build_report([runs / "baseline"], one, maps_per_outcome=1)
-    first = {p.relative_to(one): hashlib.sha256(p.read_bytes()).hexdigest() for p in one.rglob("*") if p.is_file()}
-    build_report([runs / "baseline"], tmp_path / "two", maps_per_outcome=1)
-    two = tmp_path / "two"
-    second = {p.relative_to(two): hashlib.sha256(p.read_bytes()).hexdigest() for p in two.rglob("*") if p.is_file()}
-    assert first == second
-    build_report([runs / "baseline"], one, maps_per_outcome=0)
-    assert not (one / "maps").exists() or not list((one / "maps").rglob("*.png"))
-    assert (one / "tables" / "asknav_test.md").is_file()
+    _, runs, out, _ = built
+    again = tmp_path / "again"
+    build_report([runs / "explicit"], again, maps_per_outcome=1)
+    mine = [p.relative_to(again) for p in again.rglob("*") if p.is_file() and "explicit" in p.as_posix()]
+    assert len(mine) >= 2 + 2 + 2 + 3  # figures, maps, metrics, tables of the run
+    for rel in mine:
+        assert (again / rel).read_bytes() == (out / rel).read_bytes(), rel
+    build_report([runs / "explicit"], again, maps_per_outcome=0)
+    assert not list((again / "maps").rglob("*.png"))
+    assert (again / "tables" / "explicit_explicit_test.md").is_file()
 
 
 def test_discovery_is_tolerant(tmp_path) -> None:
@@ -176,3 +174,30 @@ def test_mixed_runs_folder_sorted_and_unique(tmp_path) -> None:
     found = discover_runs([tmp_path / "a", tmp_path / "b"])
     assert [r.name for r in found] == ["same", "same-2"] and {r.path for r in found} == {a, b}
     assert np.all([len(r.episode_files) == 2 for r in found])
+
+
+def test_policies_of_one_run_become_separate_rows(tmp_path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from test_report_support import random_rows
+    from vnla_tools.episodes import EPISODE_SCHEMA
+
+    data = tmp_path / "data"
+    graph = write_data_root(data)
+    rooms = rooms_of(graph, data)
+    run = write_run(tmp_path / "runs", "base", graph, rooms, "asknav", data, seeds=(1,), n=4)
+    (run / "manifest.json").write_text(json.dumps({"data": {"data_root": str(data)}}))
+    (run / "config.json").write_text(json.dumps({"task_kind": "asknav"}))  # data root only in the manifest
+    for split in ("test_seen", "test_unseen"):
+        rows = random_rows(graph, rooms, "asknav", split, 1, 4, 1.0)
+        for row in rows:
+            row["policy"] = "teacher"
+        folder = run / "eval" / f"{split}_teacher_none"
+        folder.mkdir()
+        pq.write_table(pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA), folder / "episodes.parquet")
+    result = build_report([tmp_path / "runs"], tmp_path / "out", maps_per_outcome=1)
+    assert result.runs == ["base [model]", "base [teacher]"]
+    md = (tmp_path / "out" / "tables" / "asknav_test.md").read_text()
+    assert "| base (model) |" in md and "| base (teacher) |" in md
+    assert len(list((tmp_path / "out" / "maps" / "base_teacher").glob("*.png"))) >= 1  # graphs via manifest.json

@@ -30,7 +30,7 @@ from vnla_tools.metrics import (
     per_episode,
     summarize_seeds,
 )
-from vnla_tools.report.discover import Run, discover_runs, run_episodes
+from vnla_tools.report.discover import Run, discover_runs, run_episodes, split_by_policy
 from vnla_tools.report.figures import plot_help_histogram, plot_reason_breakdown
 from vnla_tools.report.maps import plot_episode_map, sample_episodes, viewpoint_rooms
 from vnla_tools.report.tables import (
@@ -77,8 +77,12 @@ class ReportResult:
 
 
 def _data_root(run: Run, fallback: Path | None) -> DataRoot | None:
-    for key in DATA_KEYS:
-        value = run.config.get(key)
+    """The config's data root, else the one ``vnla train`` recorded in manifest.json, else ``fallback``."""
+    recorded = run.manifest().get("data")
+    values = [run.config.get(key) for key in DATA_KEYS]
+    if isinstance(recorded, dict):
+        values.append(recorded.get("data_root"))
+    for value in values:
         if isinstance(value, str) and value:
             for candidate in (Path(value), run.path / value):
                 if (candidate / "connectivity").is_dir():
@@ -130,6 +134,7 @@ def _phases(splits: Sequence[str]) -> dict[str, list[str]]:
 
 def _report_run(
     run: Run,
+    episodes: pd.DataFrame,
     out: Path,
     data: Path | None,
     radius: float | None,
@@ -138,7 +143,6 @@ def _report_run(
     map_seed: int,
     written: list[Path],
 ) -> RunReport:
-    episodes = run_episodes(run)
     radius, comparison = _scoring(run, radius, comparison)
     root = _data_root(run, data)
     graphs: dict[str, NavGraph] | None = None
@@ -174,7 +178,7 @@ def _report_run(
         else:
             notes.append(f"{phase}: no asking reasons recorded")
 
-    com = _com_source(run, root)
+    com = _com_source(run, root) if run.policy is None or run.policy.startswith("model") else None
     if com is not None:
         path = out / "figures" / f"{run.slug}_com.png"
         prefix = com.with_suffix("") if com.suffix == ".pt" else com
@@ -187,7 +191,7 @@ def _report_run(
                 plot_com_heatmap(matrix.numpy(), labels, tmp, title=f"COM used by {run.label} ({com.name})")
         report.figures.append((f"COM heatmap ({com.name})", path))
         written.append(path)
-    elif run.config.get("com"):
+    elif run.config.get("com") and (run.policy is None or run.policy.startswith("model")):
         notes.append("the config names a COM but its file was not found: no heatmap")
 
     if graphs is not None and maps_per_outcome > 0:
@@ -316,11 +320,12 @@ def build_report(
         raise DataError(f"no episodes.parquet found under {where}")
     written: list[Path] = []
     reports = []
-    for run in found:
+    for folder in found:
         if progress is not None:
-            progress(f"report: {run.name}")
-        reports.append(_report_run(run, out, None if data is None else Path(data), radius, comparison,
-                                   maps_per_outcome, map_seed, written))
+            progress(f"report: {folder.name}")
+        for run, episodes in split_by_policy(folder, run_episodes(folder)):
+            reports.append(_report_run(run, episodes, out, None if data is None else Path(data), radius,
+                                       comparison, maps_per_outcome, map_seed, written))
     tables = _tables(reports)
     for table in tables:
         for suffix, render in ((".md", to_markdown), (".tex", to_latex), (".csv", to_csv)):

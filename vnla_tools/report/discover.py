@@ -23,6 +23,7 @@ from vnla_tools.errors import DataError
 EPISODES_FILE = "episodes.parquet"
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.json"
+MANIFEST_FILE = "manifest.json"
 DEFAULT_RUNS_DIR = Path("runs")
 
 
@@ -34,6 +35,7 @@ class Run:
     path: Path
     config: dict[str, Any]
     episode_files: list[Path] = field(default_factory=list)
+    policy: str | None = None  # set when the run's evaluations hold several policies (one Run each)
 
     @property
     def slug(self) -> str:
@@ -43,11 +45,18 @@ class Run:
     @property
     def label(self) -> str:
         """Row label in tables: the config's ``label``/``name`` when given, else the run name."""
+        base = self.name if self.policy is None else self.name.rsplit(" [", 1)[0]
         for key in ("label", "name"):
             value = self.config.get(key)
             if isinstance(value, str) and value:
-                return value
-        return self.name
+                base = value
+                break
+        return base if self.policy is None else f"{base} ({self.policy})"
+
+    def manifest(self) -> dict[str, Any]:
+        """The run's ``manifest.json`` (written by ``vnla train``), ``{}`` when absent."""
+        path = self.path / MANIFEST_FILE
+        return _read_json(path) if path.is_file() else {}
 
     def recorded_metrics(self) -> list[dict[str, Any]]:
         """The ``metrics.json`` files beside the episode files (those that parse as JSON objects)."""
@@ -126,3 +135,15 @@ def run_episodes(run: Run) -> pd.DataFrame:
             raise DataError("episode table has no split column", path=path, field="split")
         frames.append(frame)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def split_by_policy(run: Run, episodes: pd.DataFrame) -> list[tuple[Run, pd.DataFrame]]:
+    """One (run, episodes) pair per evaluated policy: a run evaluated with the model and, say, the
+    teacher or a random walk becomes one table row per policy (``name [policy]``)."""
+    if "policy" not in episodes.columns or episodes["policy"].nunique() <= 1:
+        return [(run, episodes)]
+    parts = []
+    for policy in sorted(episodes["policy"].astype(str).unique()):
+        sub = Run(f"{run.name} [{policy}]", run.path, run.config, list(run.episode_files), policy)
+        parts.append((sub, episodes[episodes["policy"] == policy].reset_index(drop=True)))
+    return parts
