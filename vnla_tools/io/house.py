@@ -295,10 +295,10 @@ class _Reader:
         columns = block.columns
         if not rows:
             return empty_table(block.table)
-        matrix = np.array([tokens[1:] for _, tokens in rows], dtype=object)
+        matrix = list(zip(*(tokens[1:] for _, tokens in rows)))  # one tuple of tokens per column
         data: dict[str, object] = {}
         for position, (name, kind) in enumerate(block.tokens):
-            column = matrix[:, position]
+            column = matrix[position]
             if kind in "ifz":
                 data[name] = self.numbers(column, kind, rows, name, block)
             elif kind == "n":
@@ -317,22 +317,21 @@ class _Reader:
         frame = pd.DataFrame({c: pd.Series(data[c], dtype=_dtype(block.kind(c))) for c in columns})
         return _add_derived(block.table, frame)
 
-    def numbers(self, column: np.ndarray, kind: str, rows: list, name: str, block: _Block) -> np.ndarray:
+    def numbers(self, column: tuple[str, ...], kind: str, rows: list, name: str, block: _Block) -> np.ndarray:
         dtype = np.int64 if kind == "i" else np.float64
         try:
-            values = column.astype(str).astype(dtype)
+            values = np.fromiter(map(int if kind == "i" else float, column), dtype=dtype, count=len(column))
             if kind == "i" or np.isfinite(values).all():
                 return values
         except (ValueError, OverflowError):
             pass
-        parsed = []  # slow path: find the offending token
-        for (number, _), token in zip(rows, column):
+        for (number, _), token in zip(rows, column):  # slow path: find the offending token
             try:
-                parsed.append(_parse_number(token, "i" if kind == "i" else "f"))
+                _parse_number(token, "i" if kind == "i" else "f")
             except ValueError:
                 what_kind = "an integer" if kind == "i" else "a finite number"
                 raise self.error(f"{block.letters[0]} line: {token!r} is not {what_kind}", number, name) from None
-        return np.array(parsed, dtype=dtype)
+        raise AssertionError("unreachable: every token parsed on the slow path")
 
     def misplaced(self, block: _Block, count: int, number: int, tokens: list[str]) -> None:
         letter, n = tokens[0], len(tokens)
