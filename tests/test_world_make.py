@@ -166,3 +166,18 @@ def test_every_accepted_label_reachable_in_a_world() -> None:
         for label, letter in zip(objs.label, held):
             assert priors.presence[label, priors.letter_index(letter)] > 0
     assert accepted_objects()[0] == "air conditioner"
+
+
+def test_default_world_generated_once_and_reused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    from vnla_tools.world import default
+
+    monkeypatch.setattr(default, "DEFAULT_HOUSES", 2)
+    path = default.ensure_default_world(tmp_path)
+    assert path == tmp_path / f"default_world_{default.DEFAULT_WORLD_VERSION}"
+    assert "generating the embedded default world" in capsys.readouterr().err
+    manifest = (path / "world_manifest.json").read_bytes()
+    assert json.loads(manifest)["houses"] == 2
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # nothing half-built left beside it
+    again = default.ensure_default_world(tmp_path, announce=False)
+    assert again == path and (path / "world_manifest.json").read_bytes() == manifest
+    assert capsys.readouterr().err == ""

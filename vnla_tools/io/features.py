@@ -3,9 +3,10 @@
 Two backings share one interface (:class:`FeatureStore`):
 
 - **synthetic** (``img_features/synthetic/``, written by the world generator): per view the sparse
-  (object label, weight) list of what it sees, the room-letter index of its viewpoint and a small
-  fixed-seed noise code; projected on read to ``dim`` floats through fixed random matrices
-  (labels -> dim, room letters -> dim, noise -> dim) drawn from the store's projection seed.
+  (object label, weight) list of what it sees, the room-letter index of its viewpoint and a few
+  fixed-seed picks from a noise bank; on read ``feature = weights @ L + room_scale * R[room] +
+  noise_scale * (sum of the picked bank rows) / sqrt(picks)``, with random matrices ``L`` [289, dim],
+  ``R`` [31, dim] and the bank [N, dim] drawn from the store's projection seed and ``dim``.
 - **real** (``img_features/ResNet-152-imagenet.tsv``, formats.md §6): base64 float32 36 x 2048 per
   viewpoint, converted once to ``ResNet-152-imagenet.npy`` (memory-mapped) plus a key list beside it.
 
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json, write_text
@@ -91,12 +93,12 @@ def _viewpoint_rows(uniq: np.ndarray, inverse: np.ndarray, vp: np.ndarray, table
 # ---------------------------------------------------------------- synthetic store
 
 
-def projection_matrices(seed: int, dim: int, num_labels: int, num_rooms: int, noise_dim: int) -> tuple[np.ndarray, ...]:
-    """The fixed random projections of a synthetic store: (labels [L, dim], rooms [R, dim], noise [N, dim])."""
+def projection_matrices(seed: int, dim: int, num_labels: int, num_rooms: int, noise_bank: int) -> tuple[np.ndarray, ...]:
+    """The fixed random matrices of a synthetic store: labels [L, dim], rooms [R, dim], noise bank [N, dim]."""
     rng = np.random.default_rng([seed, dim])
-    labels = rng.standard_normal((num_labels, dim)).astype(np.float32)
-    rooms = rng.standard_normal((num_rooms, dim)).astype(np.float32)
-    noise = (rng.standard_normal((noise_dim, dim)) / np.sqrt(noise_dim)).astype(np.float32)
+    labels = rng.standard_normal((num_labels, dim), dtype=np.float32)
+    rooms = rng.standard_normal((num_rooms, dim), dtype=np.float32)
+    noise = rng.standard_normal((noise_bank, dim), dtype=np.float32)
     return labels, rooms, noise
 
 
@@ -124,7 +126,7 @@ def write_synthetic_store(
         "view_labels": np.concatenate(labels).astype(np.uint16),
         "view_weights": np.concatenate(weights).astype(np.float16),
         "view_room": np.concatenate(rooms).astype(np.uint8),
-        "view_noise": np.concatenate(noise).astype(np.float16),
+        "view_noise": np.concatenate(noise).astype(np.uint16),
     }
     full = dict(manifest)
     full.update({
@@ -166,9 +168,9 @@ class SyntheticFeatureStore(FeatureStore):
         self.rows = {
             s["scan"]: s["offset"] + VIEWS * np.arange(s["viewpoints"], dtype=np.int64) for s in self.manifest["scans"]
         }
-        self.label_proj, self.room_proj, self.noise_proj = projection_matrices(
+        self.label_proj, self.room_proj, self.noise_bank = projection_matrices(
             int(self.manifest["projection_seed"]), self.dim, self.num_labels,
-            int(self.manifest["num_rooms"]), int(self.manifest["noise_dim"]),
+            int(self.manifest["num_rooms"]), int(self.manifest["noise_bank"]),
         )
         self.room_scale = float(self.manifest["room_scale"])
         self.noise_scale = float(self.manifest["noise_scale"])
@@ -177,15 +179,19 @@ class SyntheticFeatureStore(FeatureStore):
         uniq, inverse, vp, view = _batch(scans, viewpoint_ix, view_index)
         return _viewpoint_rows(uniq, inverse, vp, self.rows, "the synthetic feature store") + view
 
-    def _dense_labels(self, rows: np.ndarray) -> np.ndarray:
+    def _sparse_labels(self, rows: np.ndarray) -> csr_matrix:
+        """``[B, 289]`` sparse object weights of the given store rows."""
         starts = np.asarray(self.indptr[rows])
         counts = np.asarray(self.indptr[rows + 1]) - starts
-        owner = np.repeat(np.arange(len(rows)), counts)
-        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        flat = starts[owner] + within
-        key = owner * self.num_labels + np.asarray(self.labels[flat], dtype=np.int64)
-        dense = np.bincount(key, weights=np.asarray(self.weights[flat], dtype=np.float64), minlength=len(rows) * self.num_labels)
-        return dense.reshape(len(rows), self.num_labels).astype(np.float32)
+        local = np.zeros(len(rows) + 1, dtype=np.int64)
+        np.cumsum(counts, out=local[1:])
+        flat = np.repeat(starts - local[:-1], counts) + np.arange(local[-1])
+        labels = np.asarray(self.labels[flat], dtype=np.int64)
+        weights = np.asarray(self.weights[flat], dtype=np.float32)
+        return csr_matrix((weights, labels, local), shape=(len(rows), self.num_labels))
+
+    def _dense_labels(self, rows: np.ndarray) -> np.ndarray:
+        return self._sparse_labels(rows).toarray()
 
     def view_contents(self, scans, viewpoint_ix, view_index) -> tuple[np.ndarray, np.ndarray]:
         """(``[B, 289]`` object weights, ``[B]`` room-letter index) of each view, before projection."""
@@ -194,9 +200,14 @@ class SyntheticFeatureStore(FeatureStore):
 
     def features(self, scans, viewpoint_ix, view_index) -> np.ndarray:
         rows = self._rows(scans, viewpoint_ix, view_index)
-        out = self._dense_labels(rows) @ self.label_proj
-        out += self.room_scale * self.room_proj[np.asarray(self.room[rows], dtype=np.int64)]
-        out += self.noise_scale * (np.asarray(self.noise[rows], dtype=np.float32) @ self.noise_proj)
+        out = np.asarray(self._sparse_labels(rows) @ self.label_proj, dtype=np.float32)
+        room = self.room_proj[np.asarray(self.room[rows], dtype=np.int64)]
+        room *= np.float32(self.room_scale)
+        out += room
+        picks = np.asarray(self.noise[rows], dtype=np.int64)  # [B, terms] rows of the noise bank
+        noise = self.noise_bank[picks].sum(axis=1)
+        noise *= np.float32(self.noise_scale / np.sqrt(picks.shape[1]))
+        out += noise
         return out
 
     def labels_in_view(self, scans, viewpoint_ix, view_index) -> np.ndarray:

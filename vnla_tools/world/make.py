@@ -34,7 +34,8 @@ from vnla_tools.world.priors import PRIORS_FILE, load_priors
 from vnla_tools.world.viewpoints import Viewpoints, place_viewpoints
 
 VNLA_SPLIT = {"train": 61, "val": 11, "test": 18}
-NOISE_DIM = 32
+NOISE_BANK = 4096
+NOISE_TERMS = 2
 ROOM_SCALE = 0.6
 NOISE_SCALE = 1.0
 # Purposes of the seeded generators (each randomness source is its own generator).
@@ -115,7 +116,7 @@ def make_world(
             start += sizes[split]
             write_text(root.split_file(split), "".join(f"{s}\n" for s in chosen))
         noise = [
-            np.random.default_rng([seed, _NOISE, h]).standard_normal((vps.count * VIEWS, NOISE_DIM))
+            np.random.default_rng([seed, _NOISE, h]).integers(0, NOISE_BANK, size=(vps.count * VIEWS, NOISE_TERMS))
             for h, vps in enumerate(viewpoints)
         ]
         write_synthetic_store(
@@ -124,7 +125,7 @@ def make_world(
             [c.room for c in contents], noise,
             {
                 "default_dim": int(feature_dim), "projection_seed": int(seed), "num_labels": len(priors.labels),
-                "num_rooms": len(priors.letters), "noise_dim": NOISE_DIM, "room_scale": ROOM_SCALE,
+                "num_rooms": len(priors.letters), "noise_bank": NOISE_BANK, "room_scale": ROOM_SCALE,
                 "noise_scale": NOISE_SCALE, "label_order": "accepted_objects", "room_order": "region_letters",
             },
         )
