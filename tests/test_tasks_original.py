@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from vnla_tools.io.house import House, read_house, write_house
 from vnla_tools.io.labels import object_table
 from vnla_tools.io.tasks import check_tasks, read_tasks
 from vnla_tools.nav.sim import BatchSimulator
+from vnla_tools.nav.teacher import teacher_trajectory
 from vnla_tools.tasks.goals import house_layout, house_targets
 from vnla_tools.tasks.original import (
     SPLIT_ROLE,
@@ -26,9 +28,15 @@ from vnla_tools.tasks.original import (
     generate_original_tasks,
     parse_sizes,
     path_edges,
+    teacher_rollouts,
     vnla_tasks_per_house,
 )
 from vnla_tools.tasks.templates import asknav_instruction, noroom_instruction
+from vnla_tools.world.make import make_world
+
+
+def _scans(root: DataRoot) -> dict[str, list[str]]:
+    return {role: root.split_scans(role) for role in ("train", "val", "test")}
 
 SCANS = {
     "train": ["GdvgFV5R1Z5", "Pm6F8kyY3z2", "HxpKQynjfin", "17DRP5sb8fy"],
@@ -82,11 +90,20 @@ def _make_root(path: Path, real: Path) -> DataRoot:
     return DataRoot(path)
 
 
+@pytest.fixture(scope="session", params=["hand", "world"])
+def source(request):
+    return request.param
+
+
 @pytest.fixture(scope="session")
-def generated(real_root, tmp_path_factory):
-    """Two roots with the same inputs: one generated with 2 workers, one with 1 (same seed)."""
-    base = tmp_path_factory.mktemp("gen_tasks")
-    first = _make_root(base / "a", real_root)
+def generated(source, real_root, tmp_path_factory):
+    """Two roots with the same inputs (hand-built houses on real graphs, or a 6-house make-world):
+    one generated with 2 workers, one with 1 (same seed)."""
+    base = tmp_path_factory.mktemp(f"gen_tasks_{source}")
+    if source == "hand":
+        first = _make_root(base / "a", real_root)
+    else:
+        first = DataRoot(make_world(base / "a", houses=6, seed=1))
     shutil.copytree(first.path, base / "b")
     second = DataRoot(base / "b")
     result = generate_original_tasks(first, seed=3, tasks_per_house=SIZES, workers=2, progress=False)
@@ -117,10 +134,10 @@ def test_every_file_validates_and_has_every_key(tasks, graphs):
 
 
 def test_sizes_follow_the_per_house_quotas(generated, tasks):
-    result = generated[2]
+    result, scans = generated[2], _scans(generated[0])
     for kind in ("asknav", "noroom"):
         for split in TASK_SPLITS:
-            wanted = SIZES[split] * len(SCANS[SPLIT_ROLE[split]])
+            wanted = SIZES[split] * len(scans[SPLIT_ROLE[split]])
             assert result.requested[kind][split] == wanted
             assert len(tasks[kind, split]) == result.counts[kind][split] == wanted
 
@@ -177,20 +194,26 @@ def test_start_is_outside_the_goal_regions_and_far_enough(tasks, graphs, generat
             assert min(edges[item["scan"]][start, goals]) >= 2
 
 
-def test_goal_rule_and_instructions(tasks, graphs, generated):
+def test_goal_rule_and_instructions(tasks, graphs, generated, source):
     root = generated[0]
     for scan, graph in graphs.items():
         house = read_house(root.house_file(scan))
         layout = house_layout(house, graph)
         region_of = dict(zip(house.panoramas["name"], house.panoramas["region"]))
+        vp_region = np.array([region_of.get(vp, -1) for vp in graph.ids])
+        usable = graph.included & graph.is_node
         # Independent check of the goal rule: nearest included viewpoint of the instance's region.
         for o, g in zip(layout.object_index, layout.object_goal):
             row = house.objects.iloc[int(o)]
-            same = [i for i, vp in enumerate(graph.ids)
-                    if region_of[vp] == row["region"] and graph.included[i] and graph.is_node[i]]
-            gaps = [np.linalg.norm(graph.positions[i] - row[["cx", "cy", "cz"]].to_numpy(float)) for i in same]
+            same = np.flatnonzero(usable & (vp_region == row["region"]))
+            gaps = np.linalg.norm(graph.positions[same] - row[["cx", "cy", "cz"]].to_numpy(float), axis=1)
             assert g == same[int(np.argmin(gaps))]
-        assert 0 not in layout.object_index.tolist()  # the instance with region -1
+        served = set(layout.object_index.tolist())
+        for o, row in house.objects.iterrows():
+            if row["region"] < 0 or row["category"] < 0 or not (usable & (vp_region == row["region"])).any():
+                assert row["index"] not in served
+        if source == "hand":
+            assert 0 not in served  # the instance with region -1
         letters = house.regions["label"].tolist()
         for kind in ("asknav", "noroom"):
             for target in house_targets(layout, kind):
@@ -201,8 +224,9 @@ def test_goal_rule_and_instructions(tasks, graphs, generated):
                 else:
                     assert target.instruction == noroom_instruction(target.object_name)
     texts = {item["instructions"][0] for items in tasks.values() for item in items}
-    assert any(" in one of the bedrooms ." in t for t in texts)
-    assert any(t.startswith("find books ") for t in texts)
+    if source == "hand":
+        assert any(" in one of the bedrooms ." in t for t in texts)
+        assert any(t.startswith("find books ") for t in texts)
     assert all(len(item["instructions"]) == 1 for items in tasks.values() for item in items)
 
 
@@ -216,10 +240,11 @@ def test_noroom_goals_cover_every_instance_of_the_label(tasks, graphs, generated
         assert sorted(graph.ix(p[-1]) for p in item["paths"]) == sorted(set(layout.object_goal[mine].tolist()))
 
 
-def test_seen_and_unseen_splits_use_the_right_houses_and_no_shared_tuples(tasks):
+def test_seen_and_unseen_splits_use_the_right_houses_and_no_shared_tuples(tasks, generated):
+    scans = _scans(generated[0])
     for kind in ("asknav", "noroom"):
         for split in TASK_SPLITS:
-            assert {item["scan"] for item in tasks[kind, split]} == set(SCANS[SPLIT_ROLE[split]])
+            assert {item["scan"] for item in tasks[kind, split]} == set(scans[SPLIT_ROLE[split]])
 
         def tuples(split):
             return {(item["scan"], item["paths"][0][0], p[-1]) for item in tasks[kind, split] for p in item["paths"]}
@@ -255,9 +280,9 @@ def test_statistics_files_match_the_data(generated, tasks):
             assert row["tasks"] == len(items)
             assert row["mean_trajectory_length"] == pytest.approx(np.mean(lengths), abs=1e-4)
         text = kind_files(root, kind)["stats_md"].read_text()
-        assert "| train | 4 |" in text and "Mean trajectory length" in text
+        assert f"| train | {len(root.split_scans('train'))} |" in text and "Mean trajectory length" in text
         manifest = json.loads(kind_files(root, kind)["manifest"].read_text())
-        assert manifest["seed"] == 3 and sorted(manifest["inputs_sha256"]) == sorted(sum(SCANS.values(), []))
+        assert manifest["seed"] == 3 and sorted(manifest["inputs_sha256"]) == sorted(sum(_scans(root).values(), []))
 
 
 def test_broken_task_files_are_rejected_with_index_and_key(generated, tmp_path):
@@ -285,7 +310,7 @@ def test_broken_task_files_are_rejected_with_index_and_key(generated, tmp_path):
 def test_a_failing_house_leaves_no_files(generated, tmp_path):
     root = DataRoot(tmp_path / "d")
     shutil.copytree(generated[0].path, root.path, ignore=shutil.ignore_patterns("asknav", "noroom"))
-    house = root.house_file(SCANS["test"][0])
+    house = root.house_file(root.split_scans("test")[0])
     house.write_text(house.read_text().replace("ASCII 1.1", "ASCII 9"))
     with pytest.raises(DataError):
         generate_original_tasks(root, seed=3, tasks_per_house=SIZES, workers=1, progress=False)
@@ -313,8 +338,29 @@ def test_cli_gen_tasks(generated, tmp_path):
     result = CliRunner().invoke(vnla, ["gen-tasks", "--data", str(root), "--seed", "3", "--kinds", "asknav",
                                        "--workers", "1", "--sizes", sizes])
     assert result.exit_code == 0, result.output
-    assert "Mean trajectory length" in result.output and "| test_unseen | 1 | 20 |" in result.output
+    assert "Mean trajectory length" in result.output and f"| test_unseen | 1 | {SIZES['test_unseen']} |" in result.output
     assert (root / "asknav" / "asknav_train.json").read_bytes() == generated[0].task_file("asknav", "train").read_bytes()
     assert not (root / "noroom").exists()
     result = CliRunner().invoke(vnla, ["gen-tasks", "--data", str(root), "--kinds", "roomless"])
     assert isinstance(result.exception, DataError)
+
+
+def test_teacher_rollouts_equal_the_teacher(generated, graphs):
+    scan = generated[0].split_scans("val")[0]
+    graph = graphs[scan]
+    rng = np.random.default_rng(0)
+    nodes = np.flatnonzero(graph.included & graph.is_node)
+    starts, goals = rng.choice(nodes, 40), rng.choice(nodes, 40)
+    steps = rng.integers(0, 12, 40)
+    for cap in (499, 6):
+        actions, lengths = teacher_rollouts(BatchSimulator({scan: graph}), starts, steps, goals, cap)
+        for b in range(40):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                expected, _ = teacher_trajectory(graph, graph.ids[starts[b]], steps[b] * math.pi / 6,
+                                                 [graph.ids[goals[b]]], max_actions=cap)
+            if lengths[b] > 0:
+                assert actions[b, : lengths[b]].tolist() == expected
+            else:
+                assert len(expected) == cap and expected[-1] != [0, 0, 0]
+                assert actions[b].tolist() == expected

@@ -40,6 +40,7 @@ class HouseLayout:
     viewpoint_region: np.ndarray  # [n_viewpoints] region index of each graph viewpoint, -1 when none
     eligible: np.ndarray  # [n_viewpoints] bool: included graph node with a region
     region_letter: list[str]  # label letter of each region index
+    region_names: list[str]  # VNLA room name of each region index ('' for non-goal letters)
     object_index: np.ndarray  # [m] O-line index of each served instance
     object_label: list[str]  # [m] accepted label
     object_region: np.ndarray  # [m] region index
@@ -47,7 +48,7 @@ class HouseLayout:
 
     def region_name(self, region: int) -> str:
         """VNLA room name of a region ('' for non-goal letters or no region)."""
-        return room_name(self.region_letter[region]) if region >= 0 else ""
+        return self.region_names[region] if region >= 0 else ""
 
     def regions_with_letter(self, letter: str) -> int:
         return sum(1 for x in self.region_letter if x == letter)
@@ -96,6 +97,7 @@ def house_layout(house: House, graph: NavGraph) -> HouseLayout:
         viewpoint_region=viewpoint_region,
         eligible=eligible,
         region_letter=list(house.regions["label"]),
+        region_names=[room_name(x) for x in house.regions["label"]],
         object_index=np.array(index, dtype=np.int64),
         object_label=label,
         object_region=np.array(region, dtype=np.int64),
@@ -116,21 +118,26 @@ def _target(layout: HouseLayout, members: np.ndarray, instruction: str, label: s
     )
 
 
+def _groups(keys: list) -> dict:
+    """Row positions of each distinct key, keys in sorted order."""
+    groups: dict = {}
+    for row, key in enumerate(keys):
+        groups.setdefault(key, []).append(row)
+    return {key: np.array(groups[key], dtype=np.intp) for key in sorted(groups)}
+
+
 def house_targets(layout: HouseLayout, kind: str) -> list[Target]:
     """Every target of ``kind`` in the house, sorted by (label, room letter) for AskNav, label for NoRoom."""
-    labels = np.array(layout.object_label, dtype=object)
     targets = []
     if kind == "asknav":
-        letters = np.array([layout.region_letter[r] for r in layout.object_region], dtype=object)
-        for label, letter in sorted(set(zip(layout.object_label, letters.tolist()))):
+        letters = [layout.region_letter[r] for r in layout.object_region.tolist()]
+        for (label, letter), members in _groups(list(zip(layout.object_label, letters))).items():
             if not room_name(letter):
                 continue
-            members = np.nonzero((labels == label) & (letters == letter))[0]
             text = asknav_instruction(label, letter, layout.regions_with_letter(letter))
             targets.append(_target(layout, members, text, label, room_name(letter)))
     elif kind == "noroom":
-        for label in sorted(set(layout.object_label)):
-            members = np.nonzero(labels == label)[0]
+        for label, members in _groups(layout.object_label).items():
             names = {layout.region_name(int(r)) for r in layout.object_region[members]}
             common = names.pop() if len(names) == 1 else ""
             targets.append(_target(layout, members, noroom_instruction(label), label, common))

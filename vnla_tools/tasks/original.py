@@ -27,7 +27,6 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
-import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +42,7 @@ from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.house import read_house
 from vnla_tools.nav.sim import HEADING_COUNT, HEADING_INCREMENT, BatchSimulator
-from vnla_tools.nav.teacher import teacher_trajectories_batch
+from vnla_tools.nav.teacher import next_actions
 from vnla_tools.tasks.goals import KINDS, HouseLayout, Target, house_layout, house_targets
 from vnla_tools.tasks.stats import split_statistics, statistics_csv, statistics_markdown
 
@@ -83,11 +82,11 @@ class TaskRules:
 
 @dataclass(frozen=True)
 class HouseJob:
-    """Everything one worker needs to generate one house's tasks of one kind."""
+    """Everything one worker needs to generate one house's tasks of every kind asked for."""
 
     root: Path
     scan: str
-    kind: str
+    kinds: tuple[str, ...]
     quotas: tuple[tuple[str, int], ...]  # (split, tasks) in filling order
     seed: int
     rules: TaskRules
@@ -140,21 +139,27 @@ def path_edges(graph: NavGraph) -> np.ndarray:
 def _start_candidates(layout: HouseLayout, graph: NavGraph, edges: np.ndarray, target: Target, rules: TaskRules) -> np.ndarray:
     """Viewpoint indices that may start a task for ``target`` (module docstring, step 2)."""
     to_goals = edges[:, target.goals]
-    ok = layout.eligible & ~np.isin(layout.viewpoint_region, target.end_regions)
-    ok &= np.isfinite(graph.distances[:, target.goals]).all(axis=1)
+    ok = layout.eligible & np.isfinite(graph.distances[:, target.goals]).all(axis=1)
+    for region in target.end_regions:
+        ok &= layout.viewpoint_region != region
     ok &= to_goals.max(axis=1) + 1 <= rules.max_actions
     ok &= to_goals.min(axis=1) >= rules.min_edges
     return np.flatnonzero(ok)
+
+
+# Strides coprime with 12: heading (offset + r * stride) mod 12 visits all 12 headings in 12 rounds.
+_HEADING_STRIDES = np.array([1, 5, 7, 11])
 
 
 def _candidate_order(pair_count: int, rng: np.random.Generator) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Rounds of (pair indices, heading steps) as in the module docstring, step 3."""
     if not pair_count:
         return
-    headings = np.argsort(rng.random((pair_count, HEADING_COUNT)), axis=1)
+    offset = rng.integers(0, HEADING_COUNT, size=pair_count)
+    stride = _HEADING_STRIDES[rng.integers(0, len(_HEADING_STRIDES), size=pair_count)]
     for r in range(HEADING_COUNT):
         order = rng.permutation(pair_count)
-        yield order, headings[order, r]
+        yield order, (offset[order] + r * stride[order]) % HEADING_COUNT
 
 
 def _item(layout: HouseLayout, graph: NavGraph, target: Target, start: int, step: int, trajectories: list) -> dict:
@@ -200,25 +205,35 @@ class _SplitFiller:
             return
 
 
-def generate_house(job: HouseJob) -> HouseResult:
-    """One house's tasks of one kind (module docstring); deterministic in (job.seed, kind, scan)."""
+def generate_house(job: HouseJob) -> list[HouseResult]:
+    """One house's tasks of every kind in ``job.kinds`` (module docstring), in that order.
+
+    Each kind draws from its own generator seeded by (job.seed, kind, scan).
+    """
     root = DataRoot(job.root)
     graph = parse_connectivity(root.connectivity_file(job.scan), job.scan)
     layout = house_layout(read_house(root.house_file(job.scan)), graph)
     digest = hashlib.sha256()
     for path in (root.connectivity_file(job.scan), root.house_file(job.scan)):
         digest.update(path.read_bytes())
-    targets = house_targets(layout, job.kind)
-    rng = np.random.default_rng(house_seed(job.seed, job.kind, job.scan))
     edges = path_edges(graph)
+    sim = BatchSimulator({job.scan: graph})
+    return [_generate_kind(job, kind, layout, graph, edges, sim, digest.hexdigest()) for kind in job.kinds]
+
+
+def _generate_kind(
+    job: HouseJob, kind: str, layout: HouseLayout, graph: NavGraph, edges: np.ndarray, sim: BatchSimulator, sha: str
+) -> HouseResult:
+    targets = house_targets(layout, kind)
+    rng = np.random.default_rng(house_seed(job.seed, kind, job.scan))
     pair_target, pair_start = [], []
     for t, target in enumerate(targets):
         starts = _start_candidates(layout, graph, edges, target, job.rules)
-        pair_target.extend([t] * len(starts))
-        pair_start.extend(starts.tolist())
-    pair_target_arr, pair_start_arr = np.array(pair_target, dtype=np.intp), np.array(pair_start, dtype=np.intp)
+        pair_target.append(np.full(len(starts), t, dtype=np.intp))
+        pair_start.append(starts)
+    pair_target_arr = np.concatenate(pair_target) if targets else np.zeros(0, dtype=np.intp)
+    pair_start_arr = np.concatenate(pair_start) if targets else np.zeros(0, dtype=np.intp)
     filler = _SplitFiller(job.quotas)
-    sim = BatchSimulator({job.scan: graph})
     chunk_floor = 64
     for order, steps in _candidate_order(len(pair_target_arr), rng):
         position = 0
@@ -226,14 +241,45 @@ def generate_house(job: HouseJob) -> HouseResult:
             size = max(chunk_floor, 2 * filler.remaining)
             chunk, chunk_steps = order[position: position + size], steps[position: position + size]
             position += size
-            _fill_chunk(job, layout, graph, sim, targets, filler, pair_target_arr[chunk], pair_start_arr[chunk], chunk_steps)
+            _fill_chunk(job.rules, layout, graph, sim, targets, filler, pair_target_arr[chunk],
+                        pair_start_arr[chunk], chunk_steps)
         if filler.remaining <= 0:
             break
-    return HouseResult(job.scan, job.kind, filler.items, len(targets), filler.remaining > 0, digest.hexdigest())
+    return HouseResult(job.scan, kind, filler.items, len(targets), filler.remaining > 0, sha)
+
+
+def teacher_rollouts(
+    sim: BatchSimulator, starts: np.ndarray, steps: np.ndarray, goals: np.ndarray, max_actions: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Batched teacher rollouts in one scan (the simulator's first): start viewpoint index, heading
+    step and one goal viewpoint index per episode.
+
+    Returns actions [B, max_actions, 3] (zero after the stop) and the number of actions including the
+    stop, -1 for episodes that have not stopped within ``max_actions``. Same actions as
+    :func:`vnla_tools.nav.teacher.teacher_trajectory` per episode, without per-episode lists.
+    """
+    b = len(starts)
+    sim.new_episodes_ix(np.zeros(b, dtype=np.intp), starts, steps * HEADING_INCREMENT)
+    actions = np.zeros((b, max_actions, 3), dtype=np.int64)
+    lengths = np.full(b, -1, dtype=np.int64)
+    rows = np.arange(b)
+    goal_column = goals.reshape(-1, 1)
+    for t in range(max_actions):
+        if not len(rows):
+            break
+        acts = next_actions(sim, goal_column[rows])
+        sim.make_actions(acts)
+        actions[rows, t] = acts
+        stop = ~acts.any(axis=1)
+        lengths[rows[stop]] = t + 1
+        if stop.any():
+            sim = sim.select(~stop)
+            rows = rows[~stop]
+    return actions, lengths
 
 
 def _fill_chunk(
-    job: HouseJob,
+    rules: TaskRules,
     layout: HouseLayout,
     graph: NavGraph,
     sim: BatchSimulator,
@@ -243,31 +289,22 @@ def _fill_chunk(
     chunk_starts: np.ndarray,
     chunk_steps: np.ndarray,
 ) -> None:
-    """Teacher trajectories for one chunk of candidates, then offer the valid ones in order."""
-    owner, starts, headings, goal_sets = [], [], [], []
-    for c, (t, s, h) in enumerate(zip(chunk_targets.tolist(), chunk_starts.tolist(), chunk_steps.tolist())):
-        for g in targets[t].goals.tolist():
-            owner.append(c)
-            starts.append(graph.ids[s])
-            headings.append(h * HEADING_INCREMENT)
-            goal_sets.append([[graph.ids[g]]])
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*action cap.*")
-        rollouts = teacher_trajectories_batch(
-            sim, [job.scan] * len(starts), starts, headings, goal_sets, max_actions=job.rules.max_actions
-        )
-    per_candidate: list[list[list[list[int]]]] = [[] for _ in range(len(chunk_targets))]
-    for c, (actions, _) in zip(owner, rollouts):
-        per_candidate[c].append(actions)
-    for c, trajectories in enumerate(per_candidate):
+    """Teacher trajectories (one per goal) for one chunk of candidates, then offer the valid ones in order."""
+    goal_counts = np.array([len(targets[t].goals) for t in chunk_targets.tolist()], dtype=np.intp)
+    owner = np.repeat(np.arange(len(chunk_targets)), goal_counts)
+    goals = np.concatenate([targets[t].goals for t in chunk_targets.tolist()]) if len(owner) else owner
+    actions, lengths = teacher_rollouts(sim, chunk_starts[owner], chunk_steps[owner], goals, rules.max_actions)
+    first = np.concatenate([[0], np.cumsum(goal_counts)[:-1]])
+    valid = np.logical_and.reduceat(lengths > 0, first) if len(owner) else np.zeros(0, dtype=bool)
+    for c in np.flatnonzero(valid).tolist():
         if filler.remaining <= 0:
             return
-        if not all(traj and traj[-1] == [0, 0, 0] for traj in trajectories):
-            continue
         t, s, h = int(chunk_targets[c]), int(chunk_starts[c]), int(chunk_steps[c])
         target = targets[t]
+        episodes = range(first[c], first[c] + goal_counts[c])
         pairs = {(s, int(g)) for g in target.goals}
-        filler.offer(pairs, lambda: _item(layout, graph, target, s, h, trajectories))
+        filler.offer(pairs, lambda: _item(layout, graph, target, s, h,
+                                          [actions[e, : lengths[e]].tolist() for e in episodes]))
 
 
 def house_jobs(
@@ -277,15 +314,16 @@ def house_jobs(
     seed: int,
     rules: TaskRules,
 ) -> list[HouseJob]:
-    """One job per (kind, house) of the train/val/test scene splits, in (kind, role, scan) order."""
-    jobs = []
+    """One job per house of the train/val/test scene splits, in (role, scan) order."""
+    kinds = tuple(kinds)
     for kind in kinds:
         if kind not in KINDS:
             raise DataError(f"unknown task kind '{kind}' (expected {', '.join(KINDS)})", field="kinds")
-        for role, splits in ROLE_SPLITS.items():
-            quotas = tuple((s, int(tasks_per_house[s])) for s in splits)
-            for scan in sorted(root.split_scans(role)):
-                jobs.append(HouseJob(root.path, scan, kind, quotas, seed, rules))
+    jobs = []
+    for role, splits in ROLE_SPLITS.items():
+        quotas = tuple((s, int(tasks_per_house[s])) for s in splits)
+        for scan in sorted(root.split_scans(role)):
+            jobs.append(HouseJob(root.path, scan, kinds, quotas, seed, rules))
     return jobs
 
 
@@ -298,7 +336,7 @@ def run_jobs(jobs: list[HouseJob], workers: int | None = None, progress: bool = 
         if workers == 1 or len(jobs) <= 1:
             results = []
             for job in jobs:
-                results.append(generate_house(job))
+                results.extend(generate_house(job))
                 bar.update()
             return results
         with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
@@ -306,7 +344,7 @@ def run_jobs(jobs: list[HouseJob], workers: int | None = None, progress: bool = 
             for future in as_completed(futures):
                 future.result()  # a worker's error surfaces at once
                 bar.update()
-            return [f.result() for f in futures]
+            return [r for f in futures for r in f.result()]
 
 
 def assemble(results: list[HouseResult], kind: str) -> dict[str, list[dict]]:
