@@ -289,18 +289,18 @@ class BatchSimulator:
         self._record_width = _record_words(t.K)
         self._word_base = np.arange(len(global_ix), dtype=np.intp) * self._record_width
         self._action_shape = (len(global_ix), 3)
+        self._view_record, self._view_count, self._view_after = t.view_record, t.view_count, t.view_after
         self.step = step
         self._refresh(global_ix, view_index, t.local_ix[global_ix])
 
     def _refresh(self, global_ix: np.ndarray, view_index: np.ndarray, viewpoint_ix: np.ndarray) -> None:
         """Set the pose arrays and gather the navigable records of (global_ix, view_index)."""
-        t = self.tables
         row = global_ix * NUM_VIEWS + view_index
-        self._words = t.view_record[row].view(np.int32)
+        self._words = self._view_record[row].view(np.int32)
         self.global_ix = global_ix
         self.viewpoint_ix = viewpoint_ix
         self.view_index = view_index
-        self.nav_count = t.view_count[row]
+        self.nav_count = self._view_count[row]
 
     @property
     def heading(self) -> np.ndarray:
@@ -361,7 +361,7 @@ class BatchSimulator:
             self._raise_bad_index(index)
         local = self._words[self._word_base + index]
         sign = np.sign(a)
-        view = self.tables.view_after[self.view_index, sign[:, 1], sign[:, 2]]
+        view = self._view_after[self.view_index, sign[:, 1], sign[:, 2]]
         self.step = self.step + 1
         self._refresh(self.scan_base + local, view, local)
 
