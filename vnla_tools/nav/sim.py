@@ -192,7 +192,7 @@ class NavTables:
             view_elevation=(view // HEADING_COUNT - 1) * ELEVATION_INCREMENT,
             pair_base=pair_offset[scan_of] + local_ix * sizes[scan_of],
             distances_flat=np.concatenate([graphs[s].distances.ravel() for s in scans]),
-            next_hop_flat=np.concatenate([graphs[s].next_hop.ravel() for s in scans]).astype(np.intp),
+            next_hop_flat=np.concatenate([graphs[s].next_hop.ravel() for s in scans]).astype(np.int32),
         )
 
 
