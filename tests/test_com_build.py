@@ -258,3 +258,15 @@ def test_bad_crop_is_rejected_before_writing(tmp_path: Path, monkeypatch: pytest
     assert run_cli(monkeypatch, "build-com", "--data", root, "--crop", "0:400,0:10") == 1
     assert "outside the 289x289 matrix" in capsys.readouterr().err
     assert outputs_left(root) == []
+
+
+def test_same_inputs_same_bytes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    root = make_root(tmp_path, [HOUSE_A, HOUSE_B])
+    for name in ("first", "second"):
+        assert run_cli(monkeypatch, "build-com", "--data", root, "--split", "all", "--norm", "row",
+                       "--out", root / "com" / name) == 0
+    first, second = ComPaths(root / "com" / "first"), ComPaths(root / "com" / "second")
+    for a, b in zip(first.all(), second.all()):
+        if a.suffix != ".json":
+            assert a.read_bytes() == b.read_bytes(), a.name
+    assert json.loads(first.manifest.read_text())["norm"] == "row"

@@ -91,7 +91,7 @@ def write_com_outputs(
             np.save(handle, np.asarray(matrix, dtype=np.float64))
         txt.write_text("".join(f"{label}\n" for label in labels), encoding="utf-8")
         with pt.open("wb") as handle:
-            torch.save(torch.from_numpy(np.asarray(matrix, dtype=np.float32)), handle, _use_new_zipfile_serialization=False)
+            torch.save(torch.from_numpy(np.asarray(matrix, dtype=np.float32)), handle)
         tidy_table(matrix, labels, counts).to_parquet(parquet, index=False)
         manifest_tmp.write_text(dumps_json(manifest), encoding="utf-8")
         plot_com_heatmap(matrix, labels, png, crop=crop, title=title)
