@@ -50,13 +50,16 @@ class Problem:
         return ": ".join(part for part in (self.path, self.location, self.message) if part)
 
     @classmethod
-    def from_error(cls, error: DataError, path: str | Path | None = None) -> Problem:
+    def from_error(cls, error: DataError, path: str | Path | None = None, root: DataRoot | None = None) -> Problem:
+        """The problem a DataError describes (``path`` when the error names no file; paths relative to ``root``)."""
         where = []
         if error.line is not None:
             where.append(f"line {error.line}")
         if error.field is not None:
             where.append(f"field '{error.field}'")
-        return cls(str(error.path or path or ""), ", ".join(where), error.message)
+        file = Path(error.path) if error.path else (Path(path) if path else None)
+        shown = "" if file is None else (_rel(root, file) if root is not None else str(file))
+        return cls(shown, ", ".join(where), error.message)
 
 
 Checker = Callable[[DataRoot], list[Problem]]
@@ -76,7 +79,7 @@ def _graphs(root: DataRoot) -> tuple[dict[str, NavGraph], list[Problem]]:
     try:
         scans = root.scans()
     except DataError as exc:
-        return graphs, [Problem.from_error(exc)]
+        return graphs, [Problem.from_error(exc, root=root)]
     for scan in scans:
         path = root.connectivity_file(scan)
         if not path.exists():
@@ -85,7 +88,7 @@ def _graphs(root: DataRoot) -> tuple[dict[str, NavGraph], list[Problem]]:
         try:
             graphs[scan] = parse_connectivity(path, scan)
         except DataError as exc:
-            problems.append(Problem.from_error(exc, path))
+            problems.append(Problem.from_error(exc, path, root=root))
     return graphs, problems
 
 
@@ -142,7 +145,7 @@ def check_houses(root: DataRoot) -> list[Problem]:
             try:
                 house = read_house(root.house_file(scan))
             except DataError as exc:
-                problems.append(Problem.from_error(exc))
+                problems.append(Problem.from_error(exc, root=root))
                 continue
             problems += _house_problems(root, scan, house, graphs.get(scan))
         mapping_file = root.panorama_to_region_file(scan)
@@ -151,7 +154,7 @@ def check_houses(root: DataRoot) -> list[Problem]:
         try:
             mapping = read_panorama_to_region(mapping_file)
         except DataError as exc:
-            problems.append(Problem.from_error(exc))
+            problems.append(Problem.from_error(exc, root=root))
             continue
         graph = graphs.get(scan)
         if graph is not None:
@@ -217,7 +220,7 @@ def check_task_files(root: DataRoot) -> list[Problem]:
                 continue
             kind = detect_task_format(items)
         except DataError as exc:
-            problems.append(Problem.from_error(exc, rel))
+            problems.append(Problem.from_error(exc, rel, root=root))
             continue
         found = schema_problems(items, kind)
         if not found:
@@ -239,7 +242,9 @@ def check_features(root: DataRoot) -> list[Problem]:
     try:
         store = open_feature_store(root)
     except DataError as exc:
-        return [Problem.from_error(exc, _rel(root, root.features_dir))]
+        return [Problem.from_error(exc, _rel(root, root.features_dir), root=root)]
+    except (KeyError, ValueError, TypeError) as exc:  # a store whose manifest lacks or garbles an entry
+        return [Problem(_rel(root, root.features_dir), "", f"feature store cannot be opened: {exc!r}")]
     graphs, _ = _graphs(root)
     problems = []
     for scan, graph in graphs.items():
@@ -249,7 +254,7 @@ def check_features(root: DataRoot) -> list[Problem]:
         try:
             store.features([scan] * len(vp), vp, np.zeros(len(vp), dtype=np.int64))
         except DataError as exc:
-            problems.append(Problem.from_error(exc, _rel(root, root.features_dir)))
+            problems.append(Problem.from_error(exc, _rel(root, root.features_dir), root=root))
     return problems
 
 
@@ -273,5 +278,5 @@ def validate(root: DataRoot, checkers: Iterable[Checker] | None = None) -> list[
         try:
             problems += checker(root)
         except DataError as exc:
-            problems.append(Problem.from_error(exc))
+            problems.append(Problem.from_error(exc, root=root))
     return problems
