@@ -156,12 +156,14 @@ def window_for(generator: str, n_subtasks: int, counts_final_stop: bool | None, 
 class HouseContext:
     """Per-house arrays used by every check: edge counts of stored shortest paths and teacher legs."""
 
-    def __init__(self, house: House) -> None:
+    def __init__(self, house: House, goals: Sequence[int] | None = None) -> None:
+        """``goals``: every goal viewpoint legs may lead to (default: the goals of the house's items)."""
         self.house = house
         self.graph = house.graph
         self.hops = hop_counts(house.graph)
-        goals = np.array(sorted({g for item in house.items for g in item.goals}), dtype=np.int64)
-        self.legs = HouseLegs(house.graph, goals)
+        if goals is None:
+            goals = sorted({g for item in house.items for g in item.goals})
+        self.legs = HouseLegs(house.graph, np.array(sorted(set(goals)), dtype=np.int64))
 
     def chain(self, starts: np.ndarray, states: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Path check and teacher length of ordered single-goal legs, for many combinations at once.
@@ -199,6 +201,7 @@ class HouseContext:
         for goal in goals:
             path.extend(graph.path_indices(path[-1], goal)[1:])
             slot = int(self.legs.slots(np.array([goal]))[0])
+            self.legs.ensure(np.array([slot]))
             leg, state = self.legs.actions(slot, state)
             actions.extend(leg)
         return [graph.ids[v] for v in path], actions
@@ -206,10 +209,15 @@ class HouseContext:
 
 @dataclass
 class HouseOutcome:
-    """Valid tasks of one house (no ``instr_id`` yet) and how many candidates each filter removed."""
+    """Valid candidates of one house as compact records, and how many candidates each filter removed.
+
+    Records become task dicts only for the tasks that survive the global shuffle and cut
+    (``explicit_tasks`` / ``implicit_tasks``), so evaluation splits do not replay thousands of
+    tasks they then drop.
+    """
 
     scan: str
-    tasks: list[dict]
+    records: list[tuple]
     candidates: int = 0
     removed: Counter = field(default_factory=Counter)
     notes: list[str] = field(default_factory=list)

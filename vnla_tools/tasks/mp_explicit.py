@@ -163,8 +163,14 @@ def subtask_fields(graph, members: list[SourceItem]) -> dict:
     }
 
 
+def explicit_tasks(house: House, records: list[tuple]) -> list[dict]:
+    """Task dicts of valid candidates (records = member item indices), in the given order."""
+    ctx = HouseContext(house)
+    return [explicit_task(ctx, [house.items[i] for i in record]) for record in records]
+
+
 def explicit_house(house: House, params: ExplicitParams, seed: str) -> HouseOutcome:
-    """Valid explicit tasks of one house, in candidate order, at most ``params.cap``."""
+    """Valid explicit candidates of one house, in candidate order, at most ``params.cap``."""
     outcome = HouseOutcome(house.scan, [])
     if len(house.items) < params.n_subtasks:
         outcome.notes.append(f"{house.scan}: {len(house.items)} item(s), fewer than {params.n_subtasks} subtasks")
@@ -183,7 +189,7 @@ def explicit_house(house: House, params: ExplicitParams, seed: str) -> HouseOutc
             if code:
                 outcome.removed[CODE_REASON[code]] += 1
                 continue
-            outcome.tasks.append(explicit_task(ctx, [house.items[i] for i in cand]))
-            if len(outcome.tasks) >= params.cap:
+            outcome.records.append(tuple(cand))
+            if len(outcome.records) >= params.cap:
                 return outcome
     return outcome

@@ -169,8 +169,19 @@ def implicit_task(ctx: HouseContext, start_item: int, near: int, far: int, u: fl
     }
 
 
+def implicit_tasks(house: House, records: list[tuple]) -> list[dict]:
+    """Task dicts of valid candidates (records = (start, near, far, U, short, long)), in order."""
+    region_of, name_of, _ = house_tables(house)
+    ctx = HouseContext(house)
+    out = []
+    for k, near, far, u, short, long in records:
+        region = region_of[house.items[k].start]
+        out.append(implicit_task(ctx, k, near, far, u, short, long, region, name_of[region]))
+    return out
+
+
 def implicit_house(house: House, params: ImplicitParams, seed: int, scope: str) -> HouseOutcome:
-    """Valid implicit tasks of one house in the sequential loop's order, at most ``params.cap``."""
+    """Valid implicit candidates of one house in the sequential loop's order, at most ``params.cap``."""
     outcome = HouseOutcome(house.scan, [])
     region_of, name_of, ends = house_tables(house)
     if not ends:
@@ -207,8 +218,8 @@ def implicit_house(house: House, params: ImplicitParams, seed: int, scope: str) 
                 if not valid:
                     outcome.removed[CODE_REASON[code]] += 1
                     continue
-                outcome.tasks.append(implicit_task(ctx, k, near, far, u, short, long, region, name_of[region]))
-                if len(outcome.tasks) >= params.cap:
+                outcome.records.append((k, near, far, u, short, long))
+                if len(outcome.records) >= params.cap:
                     return outcome
     return outcome
 

@@ -16,10 +16,10 @@ INDENT = "    "
 
 
 class TaskEncoder:
-    """Encodes task lists; caches the text of small integer lists per nesting level."""
+    """Encodes task lists; caches the text of short integer lists (action triples) per nesting level."""
 
     def __init__(self) -> None:
-        self._triples: dict[tuple, str] = {}
+        self._cache: dict[int, dict[tuple, str]] = {}
 
     def dumps(self, items: list[Any]) -> str:
         return self._value(items, 0) + "\n"
@@ -39,25 +39,28 @@ class TaskEncoder:
             if type(first) is str and all(type(v) is str for v in value):
                 parts = [encode_basestring_ascii(v) for v in value]
             elif type(first) is list and first and type(first[0]) is int:
-                parts = [self._ints(v, level + 1) for v in value]
+                parts = self._int_rows(value, level + 1)
             else:
                 parts = [self._value(v, level + 1) for v in value]
             return "[" + inner + ("," + inner).join(parts) + "\n" + INDENT * level + "]"
         return json.dumps(value)
 
-    def _ints(self, value: list, level: int) -> str:
-        if type(value) is not list or len(value) > 4 or not all(type(v) is int for v in value):
-            return self._value(value, level)
-        key = (level, *value)
-        text = self._triples.get(key)
-        if text is None:
-            text = self._value_plain(value, level)
-            self._triples[key] = text
-        return text
-
-    def _value_plain(self, value: list, level: int) -> str:
+    def _int_rows(self, rows: list, level: int) -> list[str]:
+        """Texts of the rows of a list whose rows are (mostly) short lists of ints, cached."""
+        cache = self._cache.setdefault(level, {})
+        parts = []
         inner = "\n" + INDENT * (level + 1)
-        return "[" + inner + ("," + inner).join(str(v) for v in value) + "\n" + INDENT * level + "]"
+        close = "\n" + INDENT * level + "]"
+        for row in rows:
+            if type(row) is list and 0 < len(row) <= 4 and all(type(x) is int for x in row):
+                key = tuple(row)
+                text = cache.get(key)
+                if text is None:
+                    text = cache[key] = "[" + inner + ("," + inner).join(map(str, row)) + close
+                parts.append(text)
+            else:
+                parts.append(self._value(row, level))
+        return parts
 
 
 def dumps_tasks(items: list[Any]) -> str:

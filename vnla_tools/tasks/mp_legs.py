@@ -2,10 +2,10 @@
 
 The simulator state is (viewpoint, view index) and the navigation teacher's action depends only on
 that state and the current goal set, so the teacher rollout towards a single goal ``g`` is a
-function of the start state alone. For each goal the house needs, :class:`HouseLegs` runs ONE
-batched teacher step (:func:`vnla_tools.nav.teacher.next_actions`) over all ``n * 36`` states that
-can reach ``g`` and resolves, by array recurrences, the number of actions to the stop (stop
-included), the state in which it stops and the action taken in every state. A multi-goal teacher
+function of the start state alone. :class:`HouseLegs` runs the batched simulator and teacher
+(:func:`vnla_tools.nav.teacher.next_actions`) once per house and resolves, for every goal the
+house needs and every one of its ``n * 36`` states, by array recurrences, the number of actions to
+the stop (stop included), the state in which it stops and the action taken in every state. A multi-goal teacher
 trajectory (datasets.md §2: one executed ``[0,0,0]`` at each goal-set switch, then the final stop)
 is the concatenation of single-goal legs, each starting in the state where the previous one
 stopped, so candidates are checked with array look-ups and only accepted tasks are replayed.
@@ -58,64 +58,79 @@ def hop_counts(graph: NavGraph) -> np.ndarray:
 class HouseLegs:
     """Lazily built per-goal teacher tables of one house (see the module docstring).
 
+    With a single goal g, the teacher's action in state (v, view) depends on g only through the
+    next viewpoint ``next_hop[v, g]`` (and whether v = g). So the simulator and teacher run ONCE
+    per house on every (v, view, next hop n) -- with a representative goal whose next hop from v
+    is n -- and each goal's table is then assembled by array gathers.
+
     ``length(goal_slots, states)`` and ``end_state(...)`` are vectorised look-ups; goals are
     addressed by a *slot* from :meth:`slots` so that tables of many goals sit in one array.
     """
 
     def __init__(self, graph: NavGraph, goals: np.ndarray) -> None:
         self.graph = graph
-        self.sim = BatchSimulator({graph.scan: graph})
         self.goals = np.unique(np.asarray(goals, dtype=np.int64))
-        self._slot_of = {int(g): k for k, g in enumerate(self.goals)}
         size = graph.num_viewpoints * NUM_VIEWS
         self._len = np.zeros((len(self.goals), size), dtype=np.int32)
         self._end = np.zeros((len(self.goals), size), dtype=np.int64)
         self._next = np.zeros((len(self.goals), size), dtype=np.int64)
         self._action = np.zeros((len(self.goals), size, 3), dtype=np.int8)
         self._ready = np.zeros(len(self.goals), dtype=bool)
+        self._next_lists: dict[int, list[int]] = {}
+        self._pairs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def slots(self, goals: np.ndarray) -> np.ndarray:
         """Table slot of each goal viewpoint index (every goal must have been declared)."""
         return np.searchsorted(self.goals, np.asarray(goals, dtype=np.int64))
 
-    def ensure(self, slots: np.ndarray, chunk_states: int = 400_000) -> None:
-        """Build the tables of the given goal slots that are not built yet, in large batches."""
-        todo = [int(s) for s in np.unique(slots) if not self._ready[s]]
-        n = self.graph.num_viewpoints
-        per_goal = max(1, chunk_states // (n * NUM_VIEWS))
-        for start in range(0, len(todo), per_goal):
-            self._build(todo[start : start + per_goal])
+    def ensure(self, slots: np.ndarray) -> None:
+        """Build the tables of the given goal slots that are not built yet."""
+        for slot in np.unique(slots):
+            if not self._ready[slot]:
+                self._build(int(slot))
 
-    def _build(self, slots: list[int]) -> None:
+    def _pair_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pair index [n, n] of (v, next hop n), action [P, 36, 3], next state [P, 36]), built once."""
+        if self._pairs is None:
+            graph, n = self.graph, self.graph.num_viewpoints
+            nh = graph.next_hop.astype(np.int64)
+            valid = (nh >= 0) & (nh != np.arange(n)[:, None])
+            pair_index = np.full((n, n), -1, dtype=np.int64)
+            v, g = np.nonzero(valid)
+            hop = nh[v, g]
+            key = v * n + hop
+            _, first = np.unique(key, return_index=True)  # a representative goal per (v, hop)
+            pv, pg, ph = v[first], g[first], hop[first]
+            pair_index[pv, ph] = np.arange(len(pv))
+            sim = BatchSimulator({graph.scan: graph})
+            vps = np.repeat(pv, NUM_VIEWS)
+            views = np.tile(np.arange(NUM_VIEWS), len(pv))
+            headings = (views % HEADING_COUNT) * HEADING_INCREMENT
+            elevations = (views // HEADING_COUNT - 1) * (np.pi / 6)
+            sim.new_episodes_ix(np.zeros(len(vps), dtype=np.intp), vps, headings, elevations)
+            acts = next_actions(sim, np.repeat(pg, NUM_VIEWS)[:, None])
+            sim.make_actions(acts)
+            nxt = sim.viewpoint_ix.astype(np.int64) * NUM_VIEWS + sim.view_index
+            self._pairs = (pair_index, acts.reshape(len(pv), NUM_VIEWS, 3).astype(np.int8), nxt.reshape(len(pv), NUM_VIEWS))
+        return self._pairs
+
+    def _build(self, slot: int) -> None:
         graph, n = self.graph, self.graph.num_viewpoints
-        goals = self.goals[slots]
-        reach = np.isfinite(graph.distances[:, goals]).T & graph.included[None, :]  # [G, n]
-        g_rows, vps = np.nonzero(reach)
-        g_rows = np.repeat(g_rows, NUM_VIEWS)
-        vps = np.repeat(vps, NUM_VIEWS)
-        views = np.tile(np.arange(NUM_VIEWS), len(vps) // NUM_VIEWS)
-        sim = self.sim
-        headings = (views % HEADING_COUNT) * HEADING_INCREMENT
-        elevations = (views // HEADING_COUNT - 1) * (np.pi / 6)
-        sim.new_episodes_ix(np.zeros(len(vps), dtype=np.intp), vps, headings, elevations)
-        acts = next_actions(sim, goals[g_rows][:, None])
-        sim.make_actions(acts)
-        nxt = sim.viewpoint_ix.astype(np.int64) * NUM_VIEWS + sim.view_index
-        states = vps.astype(np.int64) * NUM_VIEWS + views
+        pair_index, pair_action, pair_next = self._pair_tables()
+        goal = int(self.goals[slot])
         size = n * NUM_VIEWS
-        bounds = np.searchsorted(g_rows, np.arange(len(slots) + 1))
-        for k, slot in enumerate(slots):
-            rows = slice(bounds[k], bounds[k + 1])
-            st = states[rows]
-            next_state = np.arange(size, dtype=np.int64)
-            next_state[st] = nxt[rows]
-            action = np.zeros((size, 3), dtype=np.int8)
-            action[st] = acts[rows]
-            stop = np.zeros(size, dtype=bool)
-            stop[st] = ~acts[rows].any(axis=1)
-            length, end = _resolve(next_state, stop)
-            self._len[slot], self._end[slot], self._next[slot], self._action[slot] = length, end, next_state, action
-            self._ready[slot] = True
+        vs = np.flatnonzero(np.isfinite(graph.distances[:, goal]) & (np.arange(n) != goal))
+        pairs = pair_index[vs, graph.next_hop[vs, goal]]
+        states = (vs[:, None] * NUM_VIEWS + np.arange(NUM_VIEWS)).ravel()
+        next_state = np.arange(size, dtype=np.int64)
+        next_state[states] = pair_next[pairs].ravel()
+        action = np.zeros((size, 3), dtype=np.int8)
+        action[states] = pair_action[pairs].reshape(-1, 3)
+        stop = np.zeros(size, dtype=bool)
+        stop[goal * NUM_VIEWS : (goal + 1) * NUM_VIEWS] = True
+        length, end = _resolve(next_state, stop)
+        self._len[slot], self._end[slot], self._next[slot], self._action[slot] = length, end, next_state, action
+        self._ready[slot] = True
 
     def length(self, slots: np.ndarray, states: np.ndarray) -> np.ndarray:
         """Actions (stop included) from each state to its goal; :data:`INCOMPLETE` if none."""
@@ -127,12 +142,14 @@ class HouseLegs:
 
     def actions(self, slot: int, state: int) -> tuple[list[list[int]], int]:
         """The teacher's actions from ``state`` to the stop at goal ``slot`` and the final state."""
-        out: list[list[int]] = []
-        nxt, act = self._next[slot], self._action[slot]
+        nxt = self._next_lists.get(slot)
+        if nxt is None:
+            nxt = self._next_lists[slot] = self._next[slot].tolist()
+        visited = []
         for _ in range(int(self._len[slot, state])):
-            out.append(act[state].tolist())
-            state = int(nxt[state])
-        return out, state
+            visited.append(state)
+            state = nxt[state]
+        return self._action[slot, visited].tolist(), state
 
 
 def _resolve(next_state: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -71,7 +71,7 @@ def stats_rows(unit: UnitStats, per_split: Mapping[str, Sequence[dict]]) -> list
         "type": unit.folder,
         "unit": unit.name,
         "source_items": sum(len(h.items) for h in unit.houses),
-        "houses_without_tasks": sum(1 for o in unit.outcomes if not o.tasks),
+        "houses_without_tasks": sum(1 for o in unit.outcomes if not o.records),
         "candidates": sum(o.candidates for o in unit.outcomes),
         "valid": unit.valid,
     }

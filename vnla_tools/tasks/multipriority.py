@@ -25,8 +25,8 @@ from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.tasks import detect_task_format, parse_task_json, schema_problems
 from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, renumbered, shuffled, window_for
-from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house
-from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house
+from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house, explicit_tasks
+from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house, implicit_tasks
 from vnla_tools.tasks.mp_json import dumps_tasks
 from vnla_tools.tasks.mp_stats import UnitStats, source_row, stats_csv, stats_rows
 
@@ -176,26 +176,49 @@ def _house_job(args: tuple[House, MpOptions, str]) -> HouseOutcome:
     return explicit_house(house, params, f"{options.seed}/{scope}/{house.scan}")
 
 
-def run_houses(houses: list[House], options: MpOptions, scope: str, progress: bool) -> list[HouseOutcome]:
-    """Generate every house (in house order; ``workers`` processes when more than one)."""
-    jobs = [(house, options, scope) for house in houses]
-    bar = tqdm(total=len(jobs), desc=f"gen-mp {options.folder} {scope}", unit="house", file=sys.stderr, disable=not progress)
+def _materialise_job(args: tuple[House, MpOptions, list[tuple]]) -> list[dict]:
+    house, options, records = args
+    return (implicit_tasks if options.task_type == "implicit" else explicit_tasks)(house, records)
+
+
+def _run(function: Callable, jobs: list, options: MpOptions, desc: str, progress: bool) -> list:
+    """``function`` over ``jobs`` in order, in ``workers`` processes when more than one."""
+    bar = tqdm(total=len(jobs), desc=desc, unit="house", file=sys.stderr, disable=not progress, leave=False)
+    out = []
     try:
         if options.workers == 1 or len(jobs) < 2:
-            out = []
             for job in jobs:
-                out.append(_house_job(job))
+                out.append(function(job))
                 bar.update()
             return out
         context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
         with ProcessPoolExecutor(max_workers=options.workers, mp_context=context) as pool:
-            out = []
-            for outcome in pool.map(_house_job, jobs, chunksize=1):
-                out.append(outcome)
+            for result in pool.map(function, jobs, chunksize=1):
+                out.append(result)
                 bar.update()
-            return out
+        return out
     finally:
         bar.close()
+
+
+def run_houses(houses: list[House], options: MpOptions, scope: str, progress: bool = False) -> list[HouseOutcome]:
+    """Valid candidates of every house, in house order (the result does not depend on ``workers``)."""
+    return _run(_house_job, [(house, options, scope) for house in houses], options, f"gen-mp {options.folder} {scope}", progress)
+
+
+def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, options: MpOptions, progress: bool = False) -> dict[str, list[dict]]:
+    """Shuffle every valid candidate of a unit, cut the output slices and build only their tasks."""
+    order = shuffled([(h, r) for h, o in enumerate(outcomes) for r in range(len(o.records))], options.seed, unit.name)
+    slices = {split: order[start:stop] for split, start, stop in unit.outputs}
+    wanted: dict[int, list[int]] = {}
+    for chosen in slices.values():
+        for h, r in chosen:
+            wanted.setdefault(h, []).append(r)
+    keys = sorted(wanted)
+    jobs = [(houses[h], options, [outcomes[h].records[r] for r in wanted[h]]) for h in keys]
+    built = _run(_materialise_job, jobs, options, f"gen-mp {options.folder} {unit.name} tasks", progress)
+    task_of = {(h, r): task for h, tasks in zip(keys, built) for r, task in zip(wanted[h], tasks)}
+    return {split: renumbered([task_of[key] for key in chosen]) for split, chosen in slices.items()}
 
 
 def output_name(options: MpOptions, split: str) -> str:
@@ -222,21 +245,19 @@ def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: 
             houses = _merge_houses(houses, group_houses(items, graphs, path))
         outcomes = run_houses(houses, options, unit.name, progress)
         for outcome in outcomes:
-            if not outcome.tasks:
+            if not outcome.records:
                 notes.append(f"{unit.name}: house {outcome.scan} has no valid task; skipped")
             notes.extend(f"{unit.name}: {note}" for note in outcome.notes)
-        tasks = shuffled([t for o in outcomes for t in o.tasks], options.seed, unit.name)
-        per_split = {}
-        for split, start, stop in unit.outputs:
-            chosen = renumbered(tasks[start:stop])
-            per_split[split] = chosen
+        valid = sum(len(o.records) for o in outcomes)
+        per_split = cut_unit(houses, outcomes, unit, options, progress)
+        for split, chosen in per_split.items():
             texts[output_name(options, split)] = dumps_tasks(chosen)
             counts[split] = len(chosen)
             if split != "train" and len(chosen) < options.eval_size:
                 notes.append(f"{split}: only {len(chosen)} valid tasks for an eval size of {options.eval_size}")
-        rows += stats_rows(UnitStats(unit.name, options.folder, houses, outcomes, len(tasks)), per_split)
+        rows += stats_rows(UnitStats(unit.name, options.folder, houses, outcomes, valid), per_split)
         if log:
-            log(f"{unit.name}: {len(tasks)} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses")
+            log(f"{unit.name}: {valid} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses")
     manifest = {
         "tool": "vnla gen-mp",
         "version": __version__,
