@@ -123,6 +123,16 @@ def graphs(generated):
     return load_graphs(generated[0])
 
 
+@pytest.fixture(scope="session")
+def houses(generated, graphs):
+    return {scan: read_house(generated[0].house_file(scan)) for scan in graphs}
+
+
+@pytest.fixture(scope="session")
+def layouts(houses, graphs):
+    return {scan: house_layout(houses[scan], graphs[scan]) for scan in graphs}
+
+
 def test_every_file_validates_and_has_every_key(tasks, graphs):
     keys = {"scan", "path_id", "paths", "distances", "heading", "instructions", "object_name", "object_indices",
             "end_regions", "end_region_name", "start_region", "start_region_name", "trajectories"}
@@ -178,9 +188,7 @@ def test_paths_are_shortest_and_trajectories_reach_their_goals(tasks, graphs):
     assert sim.viewpoint_ids() == goals
 
 
-def test_start_is_outside_the_goal_regions_and_far_enough(tasks, graphs, generated):
-    root = generated[0]
-    layouts = {scan: house_layout(read_house(root.house_file(scan)), graphs[scan]) for scan in graphs}
+def test_start_is_outside_the_goal_regions_and_far_enough(tasks, graphs, layouts):
     edges = {scan: path_edges(graphs[scan]) for scan in graphs}
     for items in tasks.values():
         for item in items:
@@ -194,24 +202,24 @@ def test_start_is_outside_the_goal_regions_and_far_enough(tasks, graphs, generat
             assert min(edges[item["scan"]][start, goals]) >= 2
 
 
-def test_goal_rule_and_instructions(tasks, graphs, generated, source):
-    root = generated[0]
+def test_goal_rule_and_instructions(tasks, graphs, houses, layouts, source):
     for scan, graph in graphs.items():
-        house = read_house(root.house_file(scan))
-        layout = house_layout(house, graph)
+        house, layout = houses[scan], layouts[scan]
         region_of = dict(zip(house.panoramas["name"], house.panoramas["region"]))
         vp_region = np.array([region_of.get(vp, -1) for vp in graph.ids])
         usable = graph.included & graph.is_node
         # Independent check of the goal rule: nearest included viewpoint of the instance's region.
-        for o, g in zip(layout.object_index, layout.object_goal):
-            row = house.objects.iloc[int(o)]
-            same = np.flatnonzero(usable & (vp_region == row["region"]))
-            gaps = np.linalg.norm(graph.positions[same] - row[["cx", "cy", "cz"]].to_numpy(float), axis=1)
+        centres = house.objects[["cx", "cy", "cz"]].to_numpy(float)
+        object_region = house.objects["region"].to_numpy()
+        for o, g in zip(layout.object_index.tolist(), layout.object_goal.tolist()):
+            same = np.flatnonzero(usable & (vp_region == object_region[o]))
+            gaps = np.linalg.norm(graph.positions[same] - centres[o], axis=1)
             assert g == same[int(np.argmin(gaps))]
         served = set(layout.object_index.tolist())
-        for o, row in house.objects.iterrows():
-            if row["region"] < 0 or row["category"] < 0 or not (usable & (vp_region == row["region"])).any():
-                assert row["index"] not in served
+        regions_with_viewpoints = set(vp_region[usable].tolist())
+        for o, region, category in zip(house.objects["index"], house.objects["region"], house.objects["category"]):
+            if region < 0 or category < 0 or region not in regions_with_viewpoints:
+                assert o not in served
         if source == "hand":
             assert 0 not in served  # the instance with region -1
         letters = house.regions["label"].tolist()
@@ -230,11 +238,9 @@ def test_goal_rule_and_instructions(tasks, graphs, generated, source):
     assert all(len(item["instructions"]) == 1 for items in tasks.values() for item in items)
 
 
-def test_noroom_goals_cover_every_instance_of_the_label(tasks, graphs, generated):
-    root = generated[0]
-    for item in tasks["noroom", "train"][:60]:
-        graph = graphs[item["scan"]]
-        layout = house_layout(read_house(root.house_file(item["scan"])), graph)
+def test_noroom_goals_cover_every_instance_of_the_label(tasks, graphs, layouts):
+    for item in tasks["noroom", "train"][::7]:
+        graph, layout = graphs[item["scan"]], layouts[item["scan"]]
         mine = [i for i, label in enumerate(layout.object_label) if label == item["object_name"]]
         assert item["object_indices"] == sorted(layout.object_index[mine].tolist())
         assert sorted(graph.ix(p[-1]) for p in item["paths"]) == sorted(set(layout.object_goal[mine].tolist()))
