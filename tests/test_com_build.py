@@ -11,6 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import cli
 from vnla_tools.com import build_com, load_com
@@ -270,3 +272,60 @@ def test_same_inputs_same_bytes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
         if a.suffix != ".json":
             assert a.read_bytes() == b.read_bytes(), a.name
     assert json.loads(first.manifest.read_text())["norm"] == "row"
+
+
+def test_unknown_region_letter_names_the_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    root = make_root(tmp_path, [HOUSE_A, HOUSE_B])
+    path = house_path(root, "houseB")
+    lines = path.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith("R "))
+    tokens = lines[k].split()
+    tokens[5] = "q"
+    lines[k] = " ".join(tokens)
+    path.write_text("\n".join(lines) + "\n")
+    assert run_cli(monkeypatch, "build-com", "--data", root, "--variant", "ro") == 1
+    err = capsys.readouterr().err
+    assert f"{path}:{k + 1}" in err and "unknown region label letter 'q'" in err
+    assert outputs_left(root) == []
+
+
+ROOM_LETTERS = region_letters()
+
+
+@st.composite
+def random_house(draw: st.DrawFn) -> House:
+    letters = draw(st.lists(st.sampled_from(ROOM_LETTERS), min_size=1, max_size=5))
+    objects = draw(st.lists(st.tuples(st.integers(-1, len(letters) - 1), st.integers(-1, len(CATEGORIES) - 1)),
+                            max_size=15))
+    return make_house("h", letters, objects)
+
+
+def loop_ro_counts(houses: list[House], wrap: bool) -> dict[tuple[int, int], int]:
+    """COM-RO counts by the definition, one region at a time (only non-zero entries)."""
+    type_of_row = [accepted_objects().index(name) if name != "wall" else None for _, name in CATEGORIES]
+    counts: dict[tuple[int, int], int] = {}
+    for house in houses:
+        letters = house.regions["label"].tolist()
+        sets: list[set[int]] = [set() for _ in letters]
+        for region, category in zip(house.objects["region"], house.objects["category"]):
+            if wrap:
+                region, category = region % len(letters), category % len(CATEGORIES)
+            if region >= 0 and category >= 0 and type_of_row[category] is not None:
+                sets[region].add(type_of_row[category])
+        for letter, present in zip(letters, sets):
+            room = 289 + ROOM_LETTERS.index(letter)
+            for i in present:
+                counts[(room, i)] = counts.get((room, i), 0) + 1
+                counts[(i, room)] = counts.get((i, room), 0) + 1
+                counts[(room, room)] = counts.get((room, room), 0) + 1
+                for j in present:
+                    counts[(i, j)] = counts.get((i, j), 0) + 1
+    return counts
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(random_house(), min_size=1, max_size=3), st.booleans())
+def test_ro_counts_match_the_definition_loop(houses: list[House], wrap: bool) -> None:
+    _, _, c = build_com(houses, "ro", "pmi", region_minus_one="wrap" if wrap else "skip")
+    expected = loop_ro_counts(houses, wrap)
+    assert {(int(i), int(j)): int(c[i, j]) for i, j in zip(*np.nonzero(c))} == expected
