@@ -104,18 +104,21 @@ def _scan_view_lists(positions: np.ndarray, adjacency: np.ndarray) -> tuple[np.n
     return ix, rel, count + 1
 
 
+RECORD_PARTS = 5  # viewpoint_ix, rel heading, rel elevation, rel distance, target row * 36
+
+
 def _record_words(k: int) -> int:
-    """32-bit words per view record: 4 * K data words plus the K mask bytes rounded up to words."""
-    return 4 * k + (k + 3) // 4
+    """32-bit words per view record: 5 * K data words plus the K mask bytes rounded up to words."""
+    return RECORD_PARTS * k + (k + 3) // 4
 
 
 def _records(words: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Pack [R, 4, K] int32 words and an [R, K] bool mask into R void records."""
-    rows, _, k = words.shape
+    """Pack [R, 5, K] int32 words and an [R, K] bool mask into R void records."""
+    rows, parts, k = words.shape
     size = 4 * _record_words(k)
     raw = np.zeros((rows, size), dtype=np.uint8)
-    raw[:, : 16 * k] = words.reshape(rows, 4 * k).view(np.uint8)
-    raw[:, 16 * k : 17 * k] = mask
+    raw[:, : 4 * parts * k] = words.reshape(rows, parts * k).view(np.uint8)
+    raw[:, 4 * parts * k : (4 * parts + 1) * k] = mask
     return raw.view(np.dtype((np.void, size))).ravel()
 
 
@@ -136,8 +139,9 @@ class NavTables:
     positions32: np.ndarray  # [N, 3] float32 simulator positions
     included: np.ndarray  # [N] bool
     K: int
-    # One record per view-table row, gathered in one go: 4 x K 32-bit words = viewpoint_ix (int32,
-    # -1 padded), then rel heading, rel elevation, rel distance (float32, 0 padded); then K mask bytes.
+    # One record per view-table row, gathered in one go: 5 x K 32-bit words = viewpoint_ix (int32,
+    # -1 padded); rel heading, rel elevation, rel distance (float32, 0 padded); the candidate's
+    # global row * 36 (int32, -1 padded: the start of its views in the table); then K mask bytes.
     view_record: np.ndarray  # [N * 36] void records
     view_count: np.ndarray  # [N * 36]
     view_after: np.ndarray  # [36, 3, 3]
@@ -172,9 +176,12 @@ class NavTables:
         positions = np.concatenate([graphs[s].positions for s in scans]).astype(np.float64)
         view = np.arange(NUM_VIEWS)
         rows = total * NUM_VIEWS
-        words = np.empty((rows, 4, k), dtype=np.int32)
-        words[:, 0] = view_ix.reshape(rows, k)
-        words[:, 1:] = view_rel.reshape(3, rows, k).transpose(1, 0, 2).astype(np.float32).view(np.int32)
+        words = np.empty((rows, RECORD_PARTS, k), dtype=np.int32)
+        flat_ix = view_ix.reshape(rows, k)
+        words[:, 0] = flat_ix
+        words[:, 1:4] = view_rel.reshape(3, rows, k).transpose(1, 0, 2).astype(np.float32).view(np.int32)
+        row_scan_offset = np.repeat(offset[scan_of], NUM_VIEWS)[:, None]
+        words[:, 4] = np.where(flat_ix >= 0, (row_scan_offset + flat_ix) * NUM_VIEWS, -1)
         return cls(
             scans=scans,
             graphs=dict(graphs),
@@ -213,7 +220,7 @@ class BatchSimulator:
 
     @property
     def batch_size(self) -> int:
-        return len(self.global_ix)
+        return len(self._row)
 
     @property
     def position(self) -> np.ndarray:
@@ -288,19 +295,28 @@ class BatchSimulator:
         self.scan_base = t.scan_offset[self.scan_ix]
         self._record_width = _record_words(t.K)
         self._word_base = np.arange(len(global_ix), dtype=np.intp) * self._record_width
+        self._target_base = self._word_base + 4 * t.K
         self._action_shape = (len(global_ix), 3)
         self._view_record, self._view_count, self._view_after = t.view_record, t.view_count, t.view_after
         self.step = step
-        self._refresh(global_ix, view_index, t.local_ix[global_ix])
+        self._refresh(global_ix * NUM_VIEWS + view_index, view_index)
 
-    def _refresh(self, global_ix: np.ndarray, view_index: np.ndarray, viewpoint_ix: np.ndarray) -> None:
-        """Set the pose arrays and gather the navigable records of (global_ix, view_index)."""
-        row = global_ix * NUM_VIEWS + view_index
+    def _refresh(self, row: np.ndarray, view_index: np.ndarray) -> None:
+        """Gather the navigable records of the view-table rows ``row`` (= global_ix * 36 + view)."""
+        self._row = row
         self._words = self._view_record[row].view(np.int32)
-        self.global_ix = global_ix
-        self.viewpoint_ix = viewpoint_ix
         self.view_index = view_index
         self.nav_count = self._view_count[row]
+
+    @property
+    def global_ix(self) -> np.ndarray:
+        """[B] row of each episode's viewpoint in the stacked tables."""
+        return self._row // NUM_VIEWS
+
+    @property
+    def viewpoint_ix(self) -> np.ndarray:
+        """[B] list position of each episode's viewpoint in its scan's connectivity file."""
+        return self._words[self._word_base]
 
     @property
     def heading(self) -> np.ndarray:
@@ -317,11 +333,11 @@ class BatchSimulator:
     @property
     def nav_ix(self) -> np.ndarray:
         """[B, K] int32 viewpoint_ix of the navigable list, -1 padded; column 0 = current viewpoint."""
-        return self._words.reshape(len(self.global_ix), self._record_width)[:, : self.tables.K]
+        return self._words.reshape(len(self._row), self._record_width)[:, : self.tables.K]
 
     def _rel(self, part: int) -> np.ndarray:
         k = self.tables.K
-        return self._words.view(np.float32).reshape(len(self.global_ix), self._record_width)[:, part * k : (part + 1) * k]
+        return self._words.view(np.float32).reshape(len(self._row), self._record_width)[:, part * k : (part + 1) * k]
 
     @property
     def nav_rel_heading(self) -> np.ndarray:
@@ -342,7 +358,8 @@ class BatchSimulator:
     def nav_mask(self) -> np.ndarray:
         """[B, K] bool, True for the ``nav_count`` real entries."""
         k = self.tables.K
-        return self._words.view(np.bool_).reshape(len(self.global_ix), 4 * self._record_width)[:, 16 * k : 17 * k]
+        start = 4 * RECORD_PARTS * k
+        return self._words.view(np.bool_).reshape(len(self._row), 4 * self._record_width)[:, start : start + k]
 
     # --- stepping -------------------------------------------------------------------------
 
@@ -359,11 +376,11 @@ class BatchSimulator:
         # One unsigned comparison rejects both negative and too-large indices.
         if np.count_nonzero(index.view(np.uint64) >= self.nav_count.view(np.uint64)):
             self._raise_bad_index(index)
-        local = self._words[self._word_base + index]
+        target = self._words[self._target_base + index]  # the target viewpoint's first table row
         sign = np.sign(a)
         view = self._view_after[self.view_index, sign[:, 1], sign[:, 2]]
         self.step = self.step + 1
-        self._refresh(self.scan_base + local, view, local)
+        self._refresh(target + view, view)
 
     def _raise_bad_index(self, index: np.ndarray) -> None:
         bad = np.flatnonzero((index < 0) | (index >= self.nav_count))
@@ -377,19 +394,22 @@ class BatchSimulator:
         """Per-episode MatterSim-style states built from the arrays (slow path, for inspection/IO)."""
         graphs = self.tables.graphs
         nav = zip(self.nav_ix.tolist(), self.nav_rel_heading.tolist(), self.nav_rel_elevation.tolist(), self.nav_rel_distance.tolist())
+        pose = zip(
+            self.scan_ix.tolist(), self.viewpoint_ix.tolist(), self.view_index.tolist(), self.heading.tolist(),
+            self.elevation.tolist(), self.step.tolist(), self.nav_count.tolist(),
+        )
         out = []
-        for b, (ix, rel_h, rel_e, rel_d) in enumerate(nav):
-            scan = self.scans[self.scan_ix[b]]
+        for (scan_ix, vp, view, heading, elevation, step, n), (ix, rel_h, rel_e, rel_d) in zip(pose, nav):
+            scan = self.scans[scan_ix]
             ids = graphs[scan].ids
-            n = int(self.nav_count[b])
             out.append(
                 {
                     "scan": scan,
-                    "viewpoint": ids[self.viewpoint_ix[b]],
-                    "view_index": int(self.view_index[b]),
-                    "heading": float(self.heading[b]),
-                    "elevation": float(self.elevation[b]),
-                    "step": int(self.step[b]),
+                    "viewpoint": ids[vp],
+                    "view_index": view,
+                    "heading": heading,
+                    "elevation": elevation,
+                    "step": step,
                     "navigable": [(ids[j], h, e, d) for j, h, e, d in zip(ix[:n], rel_h[:n], rel_e[:n], rel_d[:n])],
                 }
             )
@@ -402,7 +422,7 @@ class BatchSimulator:
 
     def copy(self) -> "BatchSimulator":
         """Independent copy of the episode state; the (read-only) tables are shared."""
-        return self.select(np.arange(len(self.global_ix)))
+        return self.select(np.arange(len(self._row)))
 
     def select(self, rows: np.ndarray) -> "BatchSimulator":
         """New simulator holding the episodes ``rows`` (indices or a boolean mask), state copied."""
