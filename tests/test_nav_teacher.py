@@ -148,3 +148,9 @@ def test_unreachable_or_bad_goals_are_data_errors(line_sim):
         next_actions(line_sim, np.array([[9], [2]]))
     with pytest.raises(DataError, match="unknown goal viewpoint"):
         teacher_trajectories_batch(line_sim, ["toy"], ["p0"], [0.0], [[["nope"]]])
+
+
+def test_empty_batches(line_sim):
+    assert teacher_trajectories_batch(line_sim, [], [], [], []) == []
+    line_sim.new_episodes([], [], [])
+    assert next_actions(line_sim, np.zeros((0, 1), dtype=int)).shape == (0, 3)

@@ -122,6 +122,8 @@ def teacher_trajectories_batch(
     n = len(scans)
     if not (len(starts) == len(headings) == len(goal_sets_per_episode) == n):
         raise DataError("scans, starts, headings and goal sets must have the same length", field="goal_sets")
+    if n == 0:
+        return []
     if isinstance(graphs, BatchSimulator):
         sim = graphs
     else:
