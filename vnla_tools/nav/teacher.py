@@ -63,7 +63,7 @@ def next_actions(sim: BatchSimulator, goals: np.ndarray) -> np.ndarray:
     level = sim.view_index // 12
     # Not visible: level the camera first, then turn towards the next viewpoint's graph position.
     t = sim.tables
-    delta = t.positions[sim.scan_base + np.maximum(nxt, 0)] - sim.position.astype(np.float64)
+    delta = t.positions[sim.scan_base + nxt] - sim.position.astype(np.float64)
     tau = math.pi / 2 - np.arctan2(delta[:, 1], delta[:, 0])
     tau = np.where(tau < 0, tau + 2 * math.pi, tau)
     h = sim.heading
