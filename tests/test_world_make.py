@@ -173,7 +173,7 @@ def test_default_world_generated_once_and_reused(tmp_path: Path, monkeypatch: py
 
     monkeypatch.setattr(default, "DEFAULT_HOUSES", 2)
     path = default.ensure_default_world(tmp_path)
-    assert path == tmp_path / f"default_world_{default.DEFAULT_WORLD_VERSION}"
+    assert path == default.default_world_path(tmp_path) and path.name.startswith("default_world_")
     assert "generating the embedded default world" in capsys.readouterr().err
     manifest = (path / "world_manifest.json").read_bytes()
     assert json.loads(manifest)["houses"] == 2

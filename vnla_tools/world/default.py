@@ -2,23 +2,27 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import sys
 import time
 from pathlib import Path
 
+from vnla_tools import __version__
 from vnla_tools.world.make import make_world
+from vnla_tools.world.priors import PRIORS_FILE
 
-DEFAULT_WORLD_VERSION = "1"
+DEFAULT_WORLD_VERSION = "1"  # bump when the generator changes what it writes
 DEFAULT_HOUSES = 36  # 25 train / 4 val / 7 test scans
 DEFAULT_SEED = 0
 DEFAULT_FEATURE_DIM = 2048
 
 
 def default_world_path(cache_dir: Path) -> Path:
-    """Where the default world lives inside ``cache_dir``."""
-    return Path(cache_dir) / f"default_world_{DEFAULT_WORLD_VERSION}"
+    """Where the default world lives inside ``cache_dir``: named by tool version, generator version and priors."""
+    priors = hashlib.sha256(PRIORS_FILE.read_bytes()).hexdigest()[:8]
+    return Path(cache_dir) / f"default_world_{__version__}-{DEFAULT_WORLD_VERSION}-{priors}"
 
 
 def ensure_default_world(cache_dir: Path, announce: bool = True) -> Path:

@@ -87,6 +87,26 @@ def _squarify(box: tuple[float, float, float, float], areas: list[float]) -> lis
     return _squarify(first, areas[:split]) + _squarify(second, areas[split:])
 
 
+def _arrange(
+    rng: np.random.Generator, letters: list[str], areas: list[float], hosts: dict[str, str]
+) -> tuple[list[str], list[float]]:
+    """Order rooms for :func:`_squarify`: largest first, each small hosted room (closet, bathroom, ...)
+    right after a random room of one of its host letters, so the split puts them side by side."""
+    free = [i for i in np.argsort(areas, kind="stable")[::-1] if letters[i] not in hosts]
+    hosted = [i for i in range(len(letters)) if letters[i] in hosts]
+    order = [[i] for i in free]
+    for i in hosted:
+        candidates = [k for k, group in enumerate(order) if letters[group[0]] in hosts[letters[i]]]
+        if not candidates:
+            candidates = list(range(len(order)))
+        if candidates:
+            order[int(rng.choice(candidates))].append(int(i))
+        else:
+            order.append([int(i)])
+    flat = [i for group in order for i in group]
+    return [letters[i] for i in flat], [areas[i] for i in flat]
+
+
 def _shared_walls(boxes: np.ndarray, levels: np.ndarray) -> list[tuple[int, int, int, float, float, float]]:
     """Pairs of rooms on one level sharing a wall: ``(i, j, axis, coord, lo, hi)``; axis 0 = wall at x = coord."""
     walls = []
@@ -125,7 +145,7 @@ def _choose_doors(
         li, lj = letters[i], letters[j]
         c = rng.uniform()
         c += 0.0 if (li in public or lj in public) else 1.5
-        c += 1.0 if (li in leaf and lj in leaf) else 0.0
+        c += 3.0 if (li in leaf and lj in leaf) else 0.0
         c -= 0.5 if {li, lj} == {"b", "c"} or {li, lj} == {"b", "a"} else 0.0
         cost.append(c)
     parent = list(range(num_rooms))
@@ -221,8 +241,7 @@ def _try_layout(rng: np.random.Generator, priors: WorldPriors) -> Layout | None:
         order = rng.permutation(len(letters))
         letters = [letters[i] for i in order]
         areas = [_log_uniform(rng, *priors.room_area[letter]) for letter in letters]
-        big_first = np.argsort(areas, kind="stable")[::-1]
-        programs.append(([letters[i] for i in big_first], [areas[i] for i in big_first]))
+        programs.append(_arrange(rng, letters, areas, house["host_rooms"]))
     main_area = max(sum(areas) for _, areas in programs)
     aspect = rng.uniform(*house["footprint_aspect"])
     depth = float(np.sqrt(main_area / aspect))
