@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from nav_helpers import GOLDEN_TRACES, make_graph, read_jsonl
 from vnla_tools.errors import DataError
@@ -187,3 +189,24 @@ def test_copy_and_select_are_independent(toy_sim):
     assert part.viewpoint_ids() == ["p1", "p3"] and part.view_index.tolist() == [13, 24]
     part.make_actions([[0, 0, 0], [0, 0, 0]])
     assert look.step.tolist() == [1, 1, 1] and part.step.tolist() == [2, 2]
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.integers(0, 5), st.floats(0, 1)), min_size=1, max_size=30), st.integers(0, 10**6))
+def test_random_walks_keep_list_invariants(golden_sim, moves, seed):
+    sim = golden_sim.copy()
+    rng = np.random.default_rng(seed)
+    g = sim.tables.graphs[sim.scans[0]]
+    sim.new_episodes([sim.scans[0]] * 3, [g.ids[i] for i in rng.choice(np.flatnonzero(g.included), 3)], rng.random(3) * 7 - 0.5)
+    turns = [[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, 0, 0]]
+    for kind, u in moves:
+        acts = np.array([turns[kind]] * 3) if kind < 5 else np.zeros((3, 3), dtype=int)
+        if kind == 5:
+            acts[:, 0] = np.minimum((u * sim.nav_count).astype(int), sim.nav_count - 1)
+        sim.make_actions(acts)
+        key = np.hypot(sim.nav_rel_heading, sim.nav_rel_elevation)
+        assert (np.diff(key, axis=1)[sim.nav_mask[:, 1:]] >= 0).all()  # sorted (the mask is a prefix)
+        assert (np.abs(sim.nav_rel_heading[sim.nav_mask]) <= math.radians(40) + 1e-6).all()
+        assert (sim.nav_ix[:, 0] == sim.viewpoint_ix).all()
+        np.testing.assert_allclose(sim.heading, (sim.view_index % 12) * math.pi / 6, rtol=0, atol=1e-12)
+    assert (sim.step == len(moves)).all()
