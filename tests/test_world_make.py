@@ -181,3 +181,11 @@ def test_default_world_generated_once_and_reused(tmp_path: Path, monkeypatch: py
     again = default.ensure_default_world(tmp_path, announce=False)
     assert again == path and (path / "world_manifest.json").read_bytes() == manifest
     assert capsys.readouterr().err == ""
+
+
+def test_graph_shape_close_to_matterport_even_for_a_small_world() -> None:
+    """Per-edge figures are stable for a few houses (the full 90-house check is benchmarks/world_realism.py)."""
+    graphs = load_graphs(small_world()).values()
+    degree = np.concatenate([g.adjacency.sum(axis=1)[g.included] for g in graphs]).mean()
+    length = np.median(np.concatenate([g.edge_lengths for g in graphs]))
+    assert 0.8 <= degree / 4.06 <= 1.25 and 0.8 <= length / 2.06 <= 1.25

@@ -70,7 +70,7 @@ def _mean_area(priors: WorldPriors, letter: str) -> float:
     return float(np.sqrt(lo * hi))
 
 
-def _squarify(box: tuple[float, float, float, float], areas: list[float]) -> list[tuple[float, float, float, float]]:
+def squarify(box: tuple[float, float, float, float], areas: list[float]) -> list[tuple[float, float, float, float]]:
     """Cut ``box`` into rectangles proportional to ``areas`` (in order), halving the list by area each time."""
     if len(areas) == 1:
         return [box]
@@ -84,13 +84,13 @@ def _squarify(box: tuple[float, float, float, float], areas: list[float]) -> lis
     else:
         ym = ylo + frac * (yhi - ylo)
         first, second = (xlo, ylo, xhi, ym), (xlo, ym, xhi, yhi)
-    return _squarify(first, areas[:split]) + _squarify(second, areas[split:])
+    return squarify(first, areas[:split]) + squarify(second, areas[split:])
 
 
 def _arrange(
     rng: np.random.Generator, letters: list[str], areas: list[float], hosts: dict[str, str]
 ) -> tuple[list[str], list[float]]:
-    """Order rooms for :func:`_squarify`: largest first, each small hosted room (closet, bathroom, ...)
+    """Order rooms for :func:`squarify`: largest first, each small hosted room (closet, bathroom, ...)
     right after a random room of one of its host letters, so the split puts them side by side."""
     free = [i for i in np.argsort(areas, kind="stable")[::-1] if letters[i] not in hosts]
     hosted = [i for i in range(len(letters)) if letters[i] in hosts]
@@ -267,7 +267,7 @@ def _try_layout(rng: np.random.Generator, priors: WorldPriors) -> Layout | None:
             letters_all.append("h")
             levels_all.append(level)
             boxes_all.append((-strip_width, stairs_length, 0.0, depth))
-        for letter, box in zip(letters, _squarify((0.0, 0.0, width, depth), areas)):
+        for letter, box in zip(letters, squarify((0.0, 0.0, width, depth), areas)):
             letters_all.append(letter)
             levels_all.append(level)
             boxes_all.append(box)

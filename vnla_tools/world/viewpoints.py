@@ -56,7 +56,7 @@ def _grid(rng: np.random.Generator, box: np.ndarray, spacing: float) -> np.ndarr
     return pts
 
 
-def _gabriel(points: np.ndarray) -> np.ndarray:
+def gabriel_graph(points: np.ndarray) -> np.ndarray:
     """Gabriel graph of 2-D points as a boolean [k, k] matrix (contains the Euclidean MST, so connected)."""
     k = len(points)
     mid = (points[:, None, :] + points[None, :, :]) / 2
@@ -84,19 +84,26 @@ def crosses_opening(p: np.ndarray, q: np.ndarray, segment: np.ndarray) -> np.nda
     return opposite & (np.abs(dp - dq) > 1e-12) & (at >= lo - 1e-9) & (at <= hi + 1e-9)
 
 
-def place_viewpoints(rng: np.random.Generator, layout: Layout, house: dict) -> Viewpoints:
-    """Place viewpoints in ``layout`` and link them; the graph over included viewpoints is connected."""
-    spacing = rng.uniform(*house["viewpoint_spacing_m"])
+def _doorways(layout: Layout, grid_xy: list[np.ndarray]) -> list[int]:
+    """Doors that get a viewpoint in the opening: every narrow door, and a wide opening that no
+    sight line between the two rooms' grid viewpoints passes through."""
+    chosen = []
+    for d, ((a, b), seg, wide) in enumerate(zip(layout.door_rooms, layout.door_segment, layout.door_wide)):
+        if not wide or not crosses_opening(grid_xy[a][:, None, :], grid_xy[b][None, :, :], seg).any():
+            chosen.append(d)
+    return chosen
+
+
+def _place(rng: np.random.Generator, layout: Layout, spacing: float):
+    """Viewpoint (x, y), region and directly seen rooms: grids, doorways, then halfway up each flight."""
+    grid_xy = [_grid(rng, box, spacing) for box in layout.room_box]
+    doorways = _doorways(layout, grid_xy)
+    door_xy = {d: layout.door_segment[d].mean(axis=0) for d in doorways}
     xy: list[np.ndarray] = []
     region: list[int] = []
     second: list[int] = []
-    doorway_xy = []
-    for d, ((a, b), seg, wide) in enumerate(zip(layout.door_rooms, layout.door_segment, layout.door_wide)):
-        if not wide:
-            doorway_xy.append((d, seg.mean(axis=0)))
-    for r, box in enumerate(layout.room_box):
-        pts = _grid(rng, box, spacing)
-        near = [p for d, p in doorway_xy if r in layout.door_rooms[d]]
+    for r, pts in enumerate(grid_xy):
+        near = [door_xy[d] for d in doorways if r in layout.door_rooms[d]]
         if near and len(pts) > 1:
             dist = np.linalg.norm(pts[:, None, :] - np.array(near)[None], axis=2).min(axis=1)
             keep = dist >= DOORWAY_CLEARANCE_M
@@ -104,81 +111,89 @@ def place_viewpoints(rng: np.random.Generator, layout: Layout, house: dict) -> V
         xy.extend(pts)
         region.extend([r] * len(pts))
         second.extend([-1] * len(pts))
-    for d, p in doorway_xy:
-        a, b = layout.door_rooms[d]
-        own = int(a if rng.uniform() < 0.5 else b)
-        xy.append(p)
+    for d in doorways:
+        a, b = (int(x) for x in layout.door_rooms[d])
+        own, other = (a, b) if rng.uniform() < 0.5 else (b, a)
+        xy.append(door_xy[d])
         region.append(own)
-        second.append(int(b if own == a else a))
-    num_flat = len(xy)
-    mid_of: dict[int, int] = {}
-    for lower, upper in layout.stairs:
+        second.append(other)
+    mids = []
+    for lower, _upper in layout.stairs:
         box = layout.room_box[lower]
-        centre = np.array([(box[0] + box[2]) / 2, box[1] + 0.7 * (box[3] - box[1])])
-        mid_of[int(lower)] = len(xy)
-        xy.append(centre)
+        mids.append(len(xy))
+        xy.append(np.array([(box[0] + box[2]) / 2, box[1] + 0.7 * (box[3] - box[1])]))
         region.append(int(lower))
         second.append(-1)
-    xy_arr = np.array(xy)
-    region_arr = np.array(region, dtype=np.int64)
-    level = layout.room_level[region_arr]
-    n = len(xy_arr)
-    cam = rng.uniform(*house["camera_height_m"], size=n)
-    z = layout.level_z[level] + cam
-    mids = np.array(sorted(mid_of.values()), dtype=np.int64)
-    z[mids] += layout.level_height / 2
-    positions = np.round(np.column_stack([xy_arr, z]), 6)
-    direct = np.column_stack([region_arr, np.array(second, dtype=np.int64)])
-    direct[mids, 1] = -1
+    direct = np.column_stack([np.array(region, dtype=np.int64), np.array(second, dtype=np.int64)])
+    return np.array(xy), direct, np.array(mids, dtype=np.int64)
 
-    unob = np.zeros((n, n), dtype=bool)
-    visible = np.zeros((n, n), dtype=bool)
-    flat = np.arange(num_flat)
+
+def _link_rooms(rng: np.random.Generator, layout: Layout, xy: np.ndarray, direct: np.ndarray, flat: np.ndarray,
+                unob: np.ndarray, visible: np.ndarray) -> None:
+    """Within each room: everything visible; Gabriel graph plus some longer sight lines unobstructed."""
     for r in range(layout.num_rooms):
-        members = flat[(direct[:num_flat, 0] == r) | (direct[:num_flat, 1] == r)]
+        members = flat[(direct[flat, 0] == r) | (direct[flat, 1] == r)]
         if len(members) < 2:
             continue
-        pts = xy_arr[members]
-        keep = _gabriel(pts)
+        pts = xy[members]
+        keep = gabriel_graph(pts)
         dist = np.linalg.norm(pts[:, None] - pts[None], axis=2)
         extra = np.triu(rng.uniform(size=keep.shape) < EXTRA_EDGE_PROBABILITY, 1)
         extra = (extra | extra.T) & (dist <= EXTRA_EDGE_MAX_M)
         np.fill_diagonal(extra, False)
         sub = np.ix_(members, members)
         unob[sub] |= keep | extra
-        seen = np.ones_like(keep)
-        np.fill_diagonal(seen, False)
-        visible[sub] |= seen
+        visible[sub] = True
+
+
+def _link_doors(layout: Layout, xy: np.ndarray, direct: np.ndarray, flat: np.ndarray, spacing: float,
+                unob: np.ndarray, visible: np.ndarray) -> None:
+    """Across each door or opening: sight lines through it visible; for openings the shortest unobstructed."""
     for (a, b), seg, wide in zip(layout.door_rooms, layout.door_segment, layout.door_wide):
-        in_a = flat[(direct[:num_flat] == a).any(axis=1) & ~(direct[:num_flat] == b).any(axis=1)]
-        in_b = flat[(direct[:num_flat] == b).any(axis=1) & ~(direct[:num_flat] == a).any(axis=1)]
+        in_a = flat[(direct[flat] == a).any(axis=1) & ~(direct[flat] == b).any(axis=1)]
+        in_b = flat[(direct[flat] == b).any(axis=1) & ~(direct[flat] == a).any(axis=1)]
         if not len(in_a) or not len(in_b):
             continue
-        through = crosses_opening(xy_arr[in_a][:, None, :], xy_arr[in_b][None, :, :], seg)
+        through = crosses_opening(xy[in_a][:, None, :], xy[in_b][None, :, :], seg)
         visible[np.ix_(in_a, in_b)] |= through
-        if wide:
-            dist = np.linalg.norm(xy_arr[in_a][:, None] - xy_arr[in_b][None], axis=2)
-            cand = np.argwhere(through & (dist <= OPENING_EDGE_MAX_M))
-            if not len(cand):
-                cand = np.argwhere(through)
-            if len(cand):
-                order = np.argsort(dist[cand[:, 0], cand[:, 1]], kind="stable")
-                width = np.linalg.norm(seg[1] - seg[0])
-                take = cand[order[: max(1, int(round(width / spacing)) + 1)]]
-                unob[in_a[take[:, 0]], in_b[take[:, 1]]] = True
-    for lower, upper in layout.stairs:
-        mid = mid_of[int(lower)]
+        if not wide:
+            continue
+        dist = np.linalg.norm(xy[in_a][:, None] - xy[in_b][None], axis=2)
+        cand = np.argwhere(through & (dist <= OPENING_EDGE_MAX_M))
+        if not len(cand):
+            cand = np.argwhere(through)
+        order = np.argsort(dist[cand[:, 0], cand[:, 1]], kind="stable")
+        take = cand[order[: max(1, int(round(np.linalg.norm(seg[1] - seg[0]) / spacing)) + 1)]]
+        unob[in_a[take[:, 0]], in_b[take[:, 1]]] = True
+
+
+def place_viewpoints(rng: np.random.Generator, layout: Layout, house: dict) -> Viewpoints:
+    """Place viewpoints in ``layout`` and link them; the graph over included viewpoints is connected."""
+    spacing = rng.uniform(*house["viewpoint_spacing_m"])
+    xy, direct, mids = _place(rng, layout, spacing)
+    n = len(xy)
+    region = direct[:, 0].copy()
+    level = layout.room_level[region]
+    cam = rng.uniform(*house["camera_height_m"], size=n)
+    z = layout.level_z[level] + cam
+    z[mids] += layout.level_height / 2
+    positions = np.round(np.column_stack([xy, z]), 6)
+    flat = np.setdiff1d(np.arange(n), mids)
+    unob = np.zeros((n, n), dtype=bool)
+    visible = np.zeros((n, n), dtype=bool)
+    _link_rooms(rng, layout, xy, direct, flat, unob, visible)
+    _link_doors(layout, xy, direct, flat, spacing, unob, visible)
+    for mid, (lower, upper) in zip(mids, layout.stairs):
         for room in (lower, upper):
-            members = flat[direct[:num_flat, 0] == room]
-            gaps = np.linalg.norm(positions[members] - positions[mid], axis=1)
-            other = members[int(np.argmin(gaps))]
+            members = flat[direct[flat, 0] == room]
+            other = members[int(np.argmin(np.linalg.norm(positions[members] - positions[mid], axis=1)))]
             unob[mid, other] = visible[mid, other] = True
     unob |= unob.T
     visible |= visible.T | unob
     np.fill_diagonal(unob, False)
     np.fill_diagonal(visible, False)
-    included = _exclude_some(rng, unob, float(house["excluded_viewpoint_fraction"]), num_flat, direct)
-    return Viewpoints(positions, cam, region_arr, level, direct, unob, visible, included)
+    included = _exclude_some(rng, unob, float(house["excluded_viewpoint_fraction"]), flat, direct)
+    return Viewpoints(positions, cam, region, level, direct, unob, visible, included)
 
 
 def _components(adjacency: np.ndarray) -> int:
@@ -186,7 +201,7 @@ def _components(adjacency: np.ndarray) -> int:
 
 
 def _exclude_some(
-    rng: np.random.Generator, unob: np.ndarray, fraction: float, num_flat: int, direct: np.ndarray
+    rng: np.random.Generator, unob: np.ndarray, fraction: float, flat: np.ndarray, direct: np.ndarray
 ) -> np.ndarray:
     """Mark a few grid viewpoints ``included = false`` where the rest of the graph stays connected."""
     n = len(unob)
@@ -194,7 +209,7 @@ def _exclude_some(
     if _components(unob) != 1:
         raise RuntimeError("viewpoint graph is not connected")  # pragma: no cover - construction guarantees it
     target = int(np.floor(fraction * n + rng.uniform()))
-    candidates = [int(v) for v in rng.permutation(num_flat) if direct[v, 1] < 0]
+    candidates = [int(v) for v in rng.permutation(flat) if direct[v, 1] < 0]
     for v in candidates:
         if target <= 0:
             break
