@@ -165,13 +165,14 @@ class HouseContext:
             goals = sorted({g for item in house.items for g in item.goals})
         self.legs = HouseLegs(house.graph, np.array(sorted(set(goals)), dtype=np.int64))
 
-    def chain(self, starts: np.ndarray, states: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def chain(self, starts: np.ndarray, states: np.ndarray, goals: np.ndarray, check_paths: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Path check and teacher length of ordered single-goal legs, for many combinations at once.
 
         ``starts``/``states`` [m] start viewpoints and states, ``goals`` [m, L] one goal per leg.
         Returns (reason code [m], 0 = the path check passed; trajectory length [m], only
         meaningful where the code is 0). Leg k's check is len(P_k) >= 3 with P_k the stored
-        shortest path between its ends (filter 1 for the first leg, filter 2 after).
+        shortest path between its ends (filter 1 for the first leg, filter 2 after); with
+        ``check_paths`` False only reachability is checked (implicit check 5's reverse order).
         """
         m, n_legs = goals.shape
         code = np.zeros(m, dtype=np.int64)
@@ -179,8 +180,9 @@ class HouseContext:
         for k in range(n_legs):
             hops = self.hops[prev, goals[:, k]]
             code = np.where((code == 0) & (hops < 0), REASON_CODE[UNREACHABLE], code)
-            adjacent = REASON_CODE[START_ADJACENT if k == 0 else GOAL_ADJACENT]
-            code = np.where((code == 0) & (hops < 2), adjacent, code)
+            if check_paths:
+                adjacent = REASON_CODE[START_ADJACENT if k == 0 else GOAL_ADJACENT]
+                code = np.where((code == 0) & (hops < 2), adjacent, code)
             prev = goals[:, k]
         total = np.zeros(m, dtype=np.int64)
         ok = np.flatnonzero(code == 0)
@@ -234,8 +236,3 @@ def shuffled(tasks: list[dict], seed: int, scope: str) -> list[dict]:
     order = list(range(len(tasks)))
     rng.shuffle(order)
     return [tasks[k] for k in order]
-
-
-def renumbered(tasks: list[dict]) -> list[dict]:
-    """Copies with ``instr_id`` = 1..N in file order (the code's concatenated ids collide)."""
-    return [{**task, "instr_id": k + 1} for k, task in enumerate(tasks)]

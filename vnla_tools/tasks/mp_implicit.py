@@ -132,7 +132,7 @@ def evaluate(ctx: HouseContext, starts: np.ndarray, headings: np.ndarray, nears:
     code = np.where((code == 0) & ~window.valid(short_all), REASON_CODE[WINDOW], code)
     todo = np.flatnonzero(code == 0)
     long_all = np.zeros(m, dtype=np.int64)
-    _, long_all[todo] = ctx.chain(s[todo], states[todo], np.stack([far_goal[todo], near_goal[todo]], axis=1))
+    _, long_all[todo] = ctx.chain(s[todo], states[todo], np.stack([far_goal[todo], near_goal[todo]], axis=1), check_paths=False)
     code = np.where((code == 0) & (short_all >= long_all), REASON_CODE[NOT_SHORTER], code)
     return code, short_all, long_all
 

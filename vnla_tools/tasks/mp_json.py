@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from json.encoder import encode_basestring_ascii
-from typing import Any
+from typing import IO, Any, Iterable
 
 INDENT = "    "
 
@@ -66,3 +66,26 @@ class TaskEncoder:
 def dumps_tasks(items: list[Any]) -> str:
     """Deterministic task-file text (sorted keys, indent 4, trailing newline)."""
     return TaskEncoder().dumps(items)
+
+
+ID_KEY = "instr_id"
+_ID_LINE = "\n" + INDENT * 2 + f'"{ID_KEY}": ' + "{},\n"
+
+
+def item_text(encoder: TaskEncoder, task: dict) -> str:
+    """Text of one task as an element of a task list, its ``instr_id`` left as a placeholder 0."""
+    if task.get(ID_KEY, 0) != 0:
+        raise ValueError("item_text expects instr_id 0 (the placeholder), or no instr_id")
+    return encoder._value({**task, ID_KEY: 0}, 1)
+
+
+def write_task_texts(handle: IO[str], texts: Iterable[str]) -> int:
+    """Write item texts as a task list, numbering ``instr_id`` 1..N; same bytes as :func:`dumps_tasks`."""
+    placeholder = _ID_LINE.format(0)
+    count = 0
+    handle.write("[")
+    for text in texts:
+        count += 1
+        handle.write(("\n" if count == 1 else ",\n") + INDENT + text.replace(placeholder, _ID_LINE.format(count), 1))
+    handle.write("\n]\n" if count else "]\n")
+    return count

@@ -32,6 +32,15 @@ COLUMNS = (
 
 
 @dataclass
+class SplitSummary:
+    """What the statistics need of one written split."""
+
+    data_points: int
+    lengths: list[int]  # every trajectory's length
+    scans: set[str]
+
+
+@dataclass
 class UnitStats:
     """Counts of one generation unit."""
 
@@ -61,7 +70,7 @@ def source_row(kind: str, split: str, items: Sequence[dict]) -> dict:
     }
 
 
-def stats_rows(unit: UnitStats, per_split: Mapping[str, Sequence[dict]]) -> list[dict]:
+def stats_rows(unit: UnitStats, per_split: Mapping[str, SplitSummary]) -> list[dict]:
     """One row per output split of a unit."""
     removed = {}
     for outcome in unit.outcomes:
@@ -77,16 +86,16 @@ def stats_rows(unit: UnitStats, per_split: Mapping[str, Sequence[dict]]) -> list
     }
     common.update({f"removed_{r}": removed.get(r, 0) for r in REASONS + EXTRA_REASONS})
     rows = []
-    for split, tasks in per_split.items():
-        count, mean = _lengths(tasks)
+    for split, summary in per_split.items():
+        lengths = summary.lengths
         rows.append(
             dict(
                 common,
                 split=split,
-                data_points=len(tasks),
-                mean_trajectory_length=mean,
-                trajectories=count,
-                houses=len({t["scan"] for t in tasks}),
+                data_points=summary.data_points,
+                mean_trajectory_length=sum(lengths) / len(lengths) if lengths else None,
+                trajectories=len(lengths),
+                houses=len(summary.scans),
             )
         )
     return rows

@@ -12,7 +12,7 @@ import hashlib
 import multiprocessing
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -24,11 +24,11 @@ from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.tasks import detect_task_format, parse_task_json, schema_problems
-from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, renumbered, shuffled, window_for
+from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, shuffled, window_for
 from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house, explicit_tasks
 from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house, implicit_tasks
-from vnla_tools.tasks.mp_json import dumps_tasks
-from vnla_tools.tasks.mp_stats import UnitStats, source_row, stats_csv, stats_rows
+from vnla_tools.tasks.mp_json import TaskEncoder, item_text, write_task_texts
+from vnla_tools.tasks.mp_stats import SplitSummary, UnitStats, source_row, stats_csv, stats_rows
 
 MP_TYPES = ("explicit", "implicit", "noroom")
 SEEN_MODES = ("pooled", "per-split")
@@ -176,9 +176,12 @@ def _house_job(args: tuple[House, MpOptions, str]) -> HouseOutcome:
     return explicit_house(house, params, f"{options.seed}/{scope}/{house.scan}")
 
 
-def _materialise_job(args: tuple[House, MpOptions, list[tuple]]) -> list[dict]:
+def _materialise_job(args: tuple[House, MpOptions, list[tuple]]) -> list[tuple[str, list[int]]]:
+    """(task text with a placeholder instr_id, trajectory lengths) of each record of one house."""
     house, options, records = args
-    return (implicit_tasks if options.task_type == "implicit" else explicit_tasks)(house, records)
+    tasks = (implicit_tasks if options.task_type == "implicit" else explicit_tasks)(house, records)
+    encoder = TaskEncoder()
+    return [(item_text(encoder, task), [len(t) for t in task["trajectories"]]) for task in tasks]
 
 
 def _run(function: Callable, jobs: list, options: MpOptions, desc: str, progress: bool) -> list:
@@ -206,8 +209,12 @@ def run_houses(houses: list[House], options: MpOptions, scope: str, progress: bo
     return _run(_house_job, [(house, options, scope) for house in houses], options, f"gen-mp {options.folder} {scope}", progress)
 
 
-def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, options: MpOptions, progress: bool = False) -> dict[str, list[dict]]:
-    """Shuffle every valid candidate of a unit, cut the output slices and build only their tasks."""
+def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, options: MpOptions,
+             progress: bool = False) -> dict[str, list[tuple[str, list[int], str]]]:
+    """Shuffle every valid candidate of a unit, cut the output slices and build only their tasks.
+
+    Returns, per output split in file order, (task text, trajectory lengths, scan) of each task.
+    """
     order = shuffled([(h, r) for h, o in enumerate(outcomes) for r in range(len(o.records))], options.seed, unit.name)
     slices = {split: order[start:stop] for split, start, stop in unit.outputs}
     wanted: dict[int, list[int]] = {}
@@ -217,8 +224,9 @@ def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, opti
     keys = sorted(wanted)
     jobs = [(houses[h], options, [outcomes[h].records[r] for r in wanted[h]]) for h in keys]
     built = _run(_materialise_job, jobs, options, f"gen-mp {options.folder} {unit.name} tasks", progress)
-    task_of = {(h, r): task for h, tasks in zip(keys, built) for r, task in zip(wanted[h], tasks)}
-    return {split: renumbered([task_of[key] for key in chosen]) for split, chosen in slices.items()}
+    task_of = {(h, r): (text, lengths, houses[h].scan) for h, tasks in zip(keys, built) for r, (text, lengths) in zip(wanted[h], tasks)}
+    del built
+    return {split: [task_of.pop(key) for key in chosen] for split, chosen in slices.items()}
 
 
 def output_name(options: MpOptions, split: str) -> str:
@@ -226,51 +234,58 @@ def output_name(options: MpOptions, split: str) -> str:
 
 
 def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: Callable[[str], None] | None = None) -> MpResult:
-    """Generate and write one multi-priority dataset folder; see the module docstring."""
+    """Generate and write one multi-priority dataset folder; see the module docstring.
+
+    Every file is streamed into a temporary sibling; all are renamed together at the end (a
+    failure leaves the previous folder content untouched).
+    """
     out_dir = root.path / "mp" / options.folder
-    texts: dict[str, str] = {}
+    units = generation_units(options)
+    split_names = [output_name(options, split) for unit in units for split, _, _ in unit.outputs]
+    names = split_names + ["stats.csv", "manifest.json"]
     counts: dict[str, int] = {}
     notes: list[str] = []
     rows: list[dict] = []
     inputs: dict[str, str] = {}
     graphs: dict[str, NavGraph] = {}
-    for unit in generation_units(options):
-        houses: list[House] = []
-        for split in unit.sources:
-            path = source_path(root, options.source_kind, split)
-            inputs[str(path.relative_to(root.path))] = hashlib.sha256(path.read_bytes()).hexdigest()
-            items = load_source(path, options.source_kind)
-            rows.append(source_row(options.source_kind, split, items))
-            load_graphs_for(root, items, path, graphs)
-            houses = _merge_houses(houses, group_houses(items, graphs, path))
-        outcomes = run_houses(houses, options, unit.name, progress)
-        for outcome in outcomes:
-            if not outcome.records:
-                notes.append(f"{unit.name}: house {outcome.scan} has no valid task; skipped")
-            notes.extend(f"{unit.name}: {note}" for note in outcome.notes)
-        valid = sum(len(o.records) for o in outcomes)
-        per_split = cut_unit(houses, outcomes, unit, options, progress)
-        for split, chosen in per_split.items():
-            texts[output_name(options, split)] = dumps_tasks(chosen)
-            counts[split] = len(chosen)
-            if split != "train" and len(chosen) < options.eval_size:
-                notes.append(f"{split}: only {len(chosen)} valid tasks for an eval size of {options.eval_size}")
-        rows += stats_rows(UnitStats(unit.name, options.folder, houses, outcomes, valid), per_split)
-        if log:
-            log(f"{unit.name}: {valid} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses")
-    manifest = {
-        "tool": "vnla gen-mp",
-        "version": __version__,
-        "options": {k: v for k, v in asdict(replace(options, workers=1)).items() if k != "workers"},
-        "inputs": inputs,
-        "outputs": {output_name(options, split): {"tasks": n} for split, n in counts.items()},
-    }
-    texts["stats.csv"] = stats_csv(rows)
-    texts["manifest.json"] = dumps_json(manifest)
-    names = sorted(texts)
     with atomic_outputs([out_dir / name for name in names]) as temps:
-        for name, tmp in zip(names, temps):
-            tmp.write_text(texts[name], encoding="utf-8")
+        temp_of = dict(zip(names, temps))
+        for unit in units:
+            houses: list[House] = []
+            for split in unit.sources:
+                path = source_path(root, options.source_kind, split)
+                inputs[str(path.relative_to(root.path))] = hashlib.sha256(path.read_bytes()).hexdigest()
+                items = load_source(path, options.source_kind)
+                rows.append(source_row(options.source_kind, split, items))
+                load_graphs_for(root, items, path, graphs)
+                houses = _merge_houses(houses, group_houses(items, graphs, path))
+            outcomes = run_houses(houses, options, unit.name, progress)
+            for outcome in outcomes:
+                if not outcome.records:
+                    notes.append(f"{unit.name}: house {outcome.scan} has no valid task; skipped")
+                notes.extend(f"{unit.name}: {note}" for note in outcome.notes)
+            valid = sum(len(o.records) for o in outcomes)
+            per_split = cut_unit(houses, outcomes, unit, options, progress)
+            summaries = {}
+            for split, built in per_split.items():
+                with temp_of[output_name(options, split)].open("w", encoding="utf-8") as handle:
+                    counts[split] = write_task_texts(handle, (text for text, _, _ in built))
+                summaries[split] = SplitSummary(len(built), [n for _, lengths, _ in built for n in lengths], {scan for _, _, scan in built})
+                if split != "train" and len(built) < options.eval_size:
+                    notes.append(f"{split}: only {len(built)} valid tasks for an eval size of {options.eval_size}")
+            del per_split
+            rows += stats_rows(UnitStats(unit.name, options.folder, houses, outcomes, valid), summaries)
+            if log:
+                log(f"{unit.name}: {valid} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses")
+        manifest = {
+            "tool": "vnla gen-mp",
+            "version": __version__,
+            "options": {k: v for k, v in asdict(options).items() if k != "workers"},
+            "inputs": inputs,
+            "outputs": {output_name(options, split): {"tasks": n} for split, n in counts.items()},
+        }
+        temp_of["stats.csv"].write_text(stats_csv(rows), encoding="utf-8")
+        temp_of["manifest.json"].write_text(dumps_json(manifest), encoding="utf-8")
     files = {name: out_dir / name for name in names}
     return MpResult(out_dir, files, counts, rows, notes)
 

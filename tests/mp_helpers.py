@@ -1,0 +1,57 @@
+"""Tiny hand-built houses for the multi-priority generator tests."""
+
+from __future__ import annotations
+
+import math
+
+import networkx as nx
+import numpy as np
+
+from vnla_tools.io.connectivity import NavGraph, all_pairs
+from vnla_tools.nav.teacher import teacher_trajectory_ordered
+
+EAST = math.pi / 2  # heading facing +x
+
+
+def line_graph(n: int, scan: str = "tiny", spacing: float = 2.0) -> NavGraph:
+    """Viewpoints 0..n-1 on the x axis, ``spacing`` metres apart, each joined to its neighbours."""
+    positions = np.array([[spacing * k, 0.0, 1.5] for k in range(n)])
+    adjacency = np.zeros((n, n), dtype=bool)
+    for k in range(n - 1):
+        adjacency[k, k + 1] = adjacency[k + 1, k] = True
+    distances, next_hop = all_pairs(positions, adjacency)
+    ids = [f"{scan}{k:04d}" for k in range(n)]
+    return NavGraph(scan, ids, positions, np.full(n, 1.5), np.ones(n, dtype=bool), adjacency, distances, next_hop)
+
+
+def item(graph: NavGraph, path_id: int, start: int, goals: list[int], heading: float = EAST, region: int = 0,
+         end_region: int | list[int] = 1, name: str = "a", object_name: str = "chair") -> dict:
+    """An original task item (only the fields multi-priority generation reads need to be right)."""
+    ends = end_region if isinstance(end_region, list) else [end_region]
+    return {
+        "scan": graph.scan,
+        "path_id": path_id,
+        "paths": [graph.shortest_path(graph.ids[start], graph.ids[g]) for g in goals],
+        "heading": heading,
+        "instructions": [f"find a {object_name} {path_id} ."],
+        "object_name": object_name,
+        "object_indices": [path_id],
+        "end_regions": ends,
+        "end_region_name": f"room{ends[0]}",
+        "start_region": region,
+        "start_region_name": f"room{region}",
+        "trajectories": [[[0, 0, 0]] for _ in goals],
+    }
+
+
+def nx_graph(graph: NavGraph) -> nx.Graph:
+    g = nx.Graph()
+    for a, b in graph.edges:
+        g.add_edge(int(a), int(b), weight=float(np.linalg.norm(graph.positions[a] - graph.positions[b])))
+    return g
+
+
+def teacher_length(graph: NavGraph, start: int, heading: float, goals: list[int]) -> int:
+    """Length of the ordered single-goal teacher rollout, from the reference teacher."""
+    actions, _ = teacher_trajectory_ordered(graph, graph.ids[start], heading, [[graph.ids[g]] for g in goals])
+    return len(actions)
