@@ -44,9 +44,9 @@ class Run:
 
     @property
     def label(self) -> str:
-        """Row label in tables: the config's ``label``/``name`` when given, else the run name."""
+        """Row label in tables: the config's ``label`` when given, else the run name (+ policy)."""
         base = self.name if self.policy is None else self.name.rsplit(" [", 1)[0]
-        for key in ("label", "name"):
+        for key in ("label",):
             value = self.config.get(key)
             if isinstance(value, str) and value:
                 base = value

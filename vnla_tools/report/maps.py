@@ -127,6 +127,11 @@ def plot_episode_map(
         on = set(here.tolist())
         edges = [(xy[a], xy[b]) for a, b in graph.edges if a in on and b in on]
         ax.add_collection(LineCollection(edges, colors="#b0b0b0", linewidths=0.8, zorder=1))
+        crossing = graph.edges[levels[graph.edges[:, 0]] != levels[graph.edges[:, 1]]]
+        stairs = sorted({int(i) for i in crossing.ravel() if i in on})
+        if stairs:
+            ax.scatter(xy[stairs, 0], xy[stairs, 1], marker="s", s=110, facecolors="none", edgecolors="black",
+                       linewidths=1.0, linestyle=":", zorder=2)
         colours = [letter_colour.get(rooms.get(graph.ids[i], ""), "#eeeeee") for i in here]
         ax.scatter(xy[here, 0], xy[here, 1], s=34, c=colours, edgecolors="#555555", linewidths=0.5, zorder=2)
 
@@ -163,6 +168,7 @@ def plot_episode_map(
     handles = [
         Line2D([], [], color="#1f4e9c", lw=2, marker=">", label="agent path"),
         Line2D([], [], color="#2ca02c", lw=6, alpha=0.45, label="teacher reference path"),
+        Line2D([], [], ls="", marker="s", ms=10, mfc="none", mec="black", label="edge to another level"),
         Line2D([], [], ls="", marker="^", ms=10, mfc="white", mec="black", label="start"),
         Line2D([], [], ls="", marker="X", ms=10, color="black", label="agent stop"),
         Line2D([], [], ls="", marker="o", ms=11, mfc="none", mec="#d62728", mew=2,
