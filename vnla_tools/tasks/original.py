@@ -7,9 +7,10 @@ depend on the number of workers):
 2. Start candidates of a target: included graph viewpoints with a region that is none of the
    goals' regions, from which every goal is reachable, whose shortest path to every goal has at
    most ``max_actions - 1`` edges and to the nearest goal (fewest edges) at least ``min_edges``.
-3. Candidate order: every (target, start) pair draws a random permutation of the 12 headings; round
-   r offers every pair once with its r-th heading, pairs in a fresh random order per round. So the
-   distinct (target, start) pairs are used before any pair is repeated with another heading.
+3. Candidate order: every (target, start) pair draws a heading offset o and a stride k in
+   {1, 5, 7, 11} (coprime with 12); round r = 0..11 offers every pair once with heading step
+   (o + r k) mod 12, pairs in a fresh random order per round. So the distinct (target, start)
+   pairs are used before any pair is repeated, and a pair never repeats a heading.
 4. Candidates are taken in that order, in chunks; the batched teacher computes one trajectory per
    goal; a candidate is valid when every trajectory ends with its stop within ``max_actions``
    actions (VNLA's max_episode_length, 25).
@@ -106,7 +107,7 @@ class HouseResult:
 class GenerationResult:
     """What :func:`generate_original_tasks` wrote."""
 
-    files: dict[str, dict[str, Path]]  # kind -> split -> task file
+    files: dict[str, dict[str, Path]]  # kind -> split (or stats_csv, stats_md, manifest) -> file
     counts: dict[str, dict[str, int]]  # kind -> split -> tasks
     requested: dict[str, dict[str, int]]  # kind -> split -> tasks asked for
     houses: dict[str, list[str]]  # split -> scans
@@ -115,8 +116,10 @@ class GenerationResult:
 
 def house_seed(seed: int, kind: str, scan: str) -> np.random.SeedSequence:
     """The generator seed of one house: a function of (seed, kind, scan) only."""
+    if seed < 0:
+        raise DataError(f"seed must be a non-negative integer, got {seed}", field="seed")
     digest = hashlib.sha256(f"{kind}/{scan}".encode()).digest()
-    return np.random.SeedSequence([seed, *np.frombuffer(digest[:16], dtype=np.uint32).tolist()])
+    return np.random.SeedSequence([seed, *(int.from_bytes(digest[i: i + 4], "little") for i in range(0, 16, 4))])
 
 
 def path_edges(graph: NavGraph) -> np.ndarray:
@@ -396,6 +399,7 @@ def _manifest(kind: str, seed: int, tasks_per_house: dict[str, int], rules: Task
         "tool_version": __version__,
         "inputs_sha256": {r.scan: r.input_sha256 for r in sorted(results, key=lambda r: r.scan)},
         "exhausted_houses": sorted(r.scan for r in results if r.exhausted),
+        "targets_per_house": {r.scan: r.targets for r in sorted(results, key=lambda r: r.scan)},
     }
 
 
@@ -434,6 +438,10 @@ def generate_original_tasks(
     :func:`vnla_tasks_per_house`); ``workers`` defaults to all cores.
     """
     kinds = list(dict.fromkeys(kinds))
+    if not kinds:
+        raise DataError("no task kind asked for", field="kinds")
+    if seed < 0:
+        raise DataError(f"seed must be a non-negative integer, got {seed}", field="seed")
     sizes = check_sizes(dict(tasks_per_house) if tasks_per_house is not None else vnla_tasks_per_house())
     jobs = house_jobs(root, kinds, sizes, seed, rules)
     results = run_jobs(jobs, workers, progress)
