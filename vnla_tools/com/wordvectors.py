@@ -119,4 +119,6 @@ def similarity_matrix(vectors: KeyedVectors, labels: Sequence[str], source: str 
         bad = int(np.flatnonzero(norms[:, 0] == 0)[0])
         raise DataError(f"label {labels[bad]!r} has a zero mean vector; cosine undefined", field="label")
     unit = means / norms
-    return unit @ unit.T
+    # einsum's own loop, not BLAS: for a 320 x 50 table it is faster than a multi-threaded GEMM
+    # and does not degrade when the CPUs are shared.
+    return np.einsum("ik,jk->ij", unit, unit)
