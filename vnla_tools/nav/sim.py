@@ -211,7 +211,7 @@ class BatchSimulator:
         self.scans = self.tables.scans
         self._scan_index = {s: i for i, s in enumerate(self.scans)}
         empty = np.zeros(0, dtype=np.intp)
-        self._set_batch(empty, empty, empty)
+        self._set_batch(empty, empty, 0)
 
     @property
     def K(self) -> int:
@@ -287,9 +287,9 @@ class BatchSimulator:
         if not (np.isfinite(headings).all() and np.isfinite(elevations).all()):
             raise DataError("headings and elevations must be finite", field="headings")
         view = snap_heading_step(headings) + HEADING_COUNT * snap_elevation_level(elevations)
-        self._set_batch(g, view, np.zeros(b, dtype=np.intp))
+        self._set_batch(g, view, 0)
 
-    def _set_batch(self, global_ix: np.ndarray, view_index: np.ndarray, step: np.ndarray) -> None:
+    def _set_batch(self, global_ix: np.ndarray, view_index: np.ndarray, step: int) -> None:
         t = self.tables
         self.scan_ix = t.scan_of[global_ix]
         self.scan_base = t.scan_offset[self.scan_ix]
@@ -297,8 +297,8 @@ class BatchSimulator:
         self._word_base = np.arange(len(global_ix), dtype=np.intp) * self._record_width
         self._target_base = self._word_base + 4 * t.K
         self._action_shape = (len(global_ix), 3)
-        self._view_record, self._view_count, self._view_after = t.view_record, t.view_count, t.view_after
-        self.step = step
+        self._view_record, self._view_count_u, self._view_after = t.view_record, t.view_count.view(np.uint64), t.view_after
+        self._step = step  # every episode of a batch starts together and counts every call
         self._refresh(global_ix * NUM_VIEWS + view_index, view_index)
 
     def _refresh(self, row: np.ndarray, view_index: np.ndarray) -> None:
@@ -306,7 +306,17 @@ class BatchSimulator:
         self._row = row
         self._words = self._view_record[row].view(np.int32)
         self.view_index = view_index
-        self.nav_count = self._view_count[row]
+        self._count_u = self._view_count_u[row]
+
+    @property
+    def step(self) -> np.ndarray:
+        """[B] actions since ``new_episodes`` (the same for the whole batch)."""
+        return np.full(len(self._row), self._step, dtype=np.intp)
+
+    @property
+    def nav_count(self) -> np.ndarray:
+        """[B] length of each navigable list (1 = only the current viewpoint)."""
+        return self._count_u.view(np.intp)
 
     @property
     def global_ix(self) -> np.ndarray:
@@ -374,12 +384,12 @@ class BatchSimulator:
             raise DataError(f"actions must have shape {self._action_shape}, got {a.shape}", field="actions")
         index = a[:, 0]
         # One unsigned comparison rejects both negative and too-large indices.
-        if np.count_nonzero(index.view(np.uint64) >= self.nav_count.view(np.uint64)):
+        if np.count_nonzero(index.view(np.uint64) >= self._count_u):
             self._raise_bad_index(index)
         target = self._words[self._target_base + index]  # the target viewpoint's first table row
         sign = np.sign(a)
         view = self._view_after[self.view_index, sign[:, 1], sign[:, 2]]
-        self.step = self.step + 1
+        self._step += 1
         self._refresh(target + view, view)
 
     def _raise_bad_index(self, index: np.ndarray) -> None:
@@ -430,7 +440,7 @@ class BatchSimulator:
         rows = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.intp)
         other = object.__new__(BatchSimulator)
         other.tables, other.scans, other._scan_index = self.tables, self.scans, self._scan_index
-        other._set_batch(self.global_ix[rows], self.view_index[rows], self.step[rows].copy())
+        other._set_batch(self.global_ix[rows], self.view_index[rows], self._step)
         return other
 
 
