@@ -272,12 +272,17 @@ def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius:
 @click.option("--seed", type=int, default=None, help="Seed (overrides the config's seed).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--force", is_flag=True, help="Start over even if --out already holds a run.")
+@click.option("--threads", type=int, default=1, show_default=True,
+              help="CPU threads for torch (1 is fastest for the small CPU preset on a busy machine).")
 def train_command(data: Path | None, config_name: str | None, out: Path | None, device: str, iters: int | None,
-                  seed: int | None, resume: bool, force: bool) -> None:
+                  seed: int | None, resume: bool, force: bool, threads: int) -> None:
     """Train VNLA's agent (imitation learning with indirect intervention); torchrun gives DistributedDataParallel."""
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.trainer import train
 
+    import torch
+
+    torch.set_num_threads(threads)
     config = load_config(config_name, {"n_iters": iters, "seed": seed})
     run_dir = out or Path("runs") / config["name"]
     summary = train(config, root_of(data), run_dir, device=device, resume=resume, force=force)
@@ -307,10 +312,14 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
               help="Episode length: eval = mean + 1.95 SEM of the train split per key (VNLA), train = the task's own "
                    "trajectories, max = max_episode_length.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--threads", type=int, default=1, show_default=True, help="CPU threads for torch.")
 def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seeds: int, policy: str,
                      ask_policy: str | None, tasks_file: Path | None, checkpoint: str | None, config_name: str | None,
-                     time_budget: str, out: Path | None, device: str) -> None:
+                     time_budget: str, out: Path | None, device: str, threads: int) -> None:
     """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
+    import torch
+
+    torch.set_num_threads(threads)
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, run_config
 

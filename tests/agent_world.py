@@ -28,3 +28,33 @@ class ConstantFeatures:
         out = np.zeros((len(viewpoint_ix), self.dim), dtype=np.float32)
         out[np.arange(len(viewpoint_ix)), (np.asarray(viewpoint_ix) * 36 + np.asarray(view_index)) % self.dim] = 1.0
         return out
+
+
+def make_tiny_root(folder):
+    """A 4-house generated world with a few AskNav tasks per split (about 5 s)."""
+    from vnla_tools.io.dataroot import DataRoot
+    from vnla_tools.tasks.original import generate_original_tasks, parse_sizes
+    from vnla_tools.world.make import make_world
+
+    make_world(folder, houses=4, seed=3, feature_dim=16)
+    root = DataRoot(folder)
+    sizes = parse_sizes("train=24,val_seen=6,val_unseen=8,test_seen=6,test_unseen=8")
+    generate_original_tasks(root, seed=1, kinds=["asknav"], tasks_per_house=sizes, workers=1, progress=False)
+    return root
+
+
+TINY_CONFIG = {
+    "base": "cpu_default",
+    "img_feature_size": 16,
+    "word_embed_size": 8,
+    "hidden_size": 16,
+    "ask_hidden_size": 8,
+    "nav_embed_size": 4,
+    "ask_embed_size": 4,
+    "budget_embed_size": 4,
+    "batch_size": 8,
+    "n_iters": 4,
+    "log_every": 2,
+    "save_every": 2,
+    "val_max_tasks": 6,
+}

@@ -28,9 +28,7 @@ class AskThresholds:
 def entropy_gap(nav_dist: np.ndarray) -> np.ndarray:
     """ln(K) − H(p) per row, natural log over all K entries (0·ln 0 = 0)."""
     p = np.asarray(nav_dist, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)
-    return np.log(p.shape[1]) + terms.sum(axis=1)
+    return np.log(p.shape[1]) + (p * np.log(np.maximum(p, 1e-300))).sum(axis=1)
 
 
 def ask_teacher(

@@ -8,6 +8,8 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, load_tasks, train_time_budget
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.errors import DataError
@@ -15,7 +17,7 @@ from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import open_feature_store
 from vnla_tools.io.panorama_regions import panorama_region_table
-from vnla_tools.nav.sim import BatchSimulator, NavTables
+from vnla_tools.nav.sim import NUM_VIEWS, BatchSimulator, NavTables
 
 
 def file_sha256(path: Path) -> str:
@@ -24,6 +26,32 @@ def file_sha256(path: Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+DENSE_LIMIT = 512 * 1024**2
+
+
+class DenseFeatures:
+    """Every view's feature of the simulator's scans gathered once into one [N·36, D] float32 table."""
+
+    def __init__(self, store: Any, tables: NavTables) -> None:
+        self.store = store
+        self.dim = store.dim
+        self.tables = tables
+        parts = []
+        for s, scan in enumerate(tables.scans):
+            n = int(tables.scan_offset[s + 1] - tables.scan_offset[s])
+            vp = np.repeat(np.arange(n), NUM_VIEWS)
+            view = np.tile(np.arange(NUM_VIEWS), n)
+            parts.append(store.features([scan] * len(vp), vp, view))
+        self.table = np.concatenate(parts).astype(np.float32)
+
+    def features_at(self, global_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
+        """Features [B, D] by simulator global row and view index."""
+        return self.table[np.asarray(global_ix) * NUM_VIEWS + np.asarray(view_index)]
+
+    def features(self, scans: Sequence[str], viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
+        return self.store.features(scans, viewpoint_ix, view_index)
 
 
 class AgentData:
@@ -62,6 +90,7 @@ class AgentData:
         if scans:
             self._graphs.update(load_graphs(self.root, scans))
             self._tables = NavTables.build(self._graphs)
+            self.__dict__.pop("features", None)  # rebuild the dense table for the new scans
 
     @property
     def graphs(self) -> dict[str, NavGraph]:
@@ -74,9 +103,12 @@ class AgentData:
 
     @cached_property
     def features(self) -> Any:
+        """The feature store; a dense in-memory table of every loaded view when it fits in ``DENSE_LIMIT`` bytes."""
         store = open_feature_store(self.root, dim=self.config["img_feature_size"])
         if store.dim != self.config["img_feature_size"]:
             raise DataError(f"feature store has dim {store.dim}, config img_feature_size {self.config['img_feature_size']}")
+        if self._tables is not None and len(self._tables.local_ix) * NUM_VIEWS * store.dim * 4 <= DENSE_LIMIT:
+            return DenseFeatures(store, self._tables)
         return store
 
     def build_vocab(self) -> Vocab:

@@ -100,6 +100,7 @@ class EpisodeBatch:
         self.features_store = features
         b = len(self.tasks)
         self.size = b
+        self.rows = np.arange(b)
         sim.new_episodes([t.scan for t in tasks], [t.start_viewpoint for t in tasks], [t.heading for t in tasks])
         self.sim = sim
         self.scans = [t.scan for t in tasks]
@@ -163,17 +164,17 @@ class EpisodeBatch:
 
     # --- observations ----------------------------------------------------------------------
 
-    @property
-    def rows(self) -> np.ndarray:
-        return np.arange(self.size)
 
     def current_goals(self) -> np.ndarray:
         """[B, G] viewpoint_ix of the current subtask's goals (-1 padded)."""
-        return self.goals[self.rows, self.subtask]
+        return self._current_goals
 
     def features(self) -> np.ndarray:
         """Image feature of every episode's current view, float32 [B, D]."""
-        return self.features_store.features(self.scans, self.sim.viewpoint_ix, self.sim.view_index)
+        store = self.features_store
+        if hasattr(store, "features_at"):  # a dense table in simulator order (AgentData)
+            return store.features_at(self.sim.global_ix, self.sim.view_index)
+        return store.features(self.scans, self.sim.viewpoint_ix, self.sim.view_index)
 
     def _distances_to(self, local: np.ndarray) -> np.ndarray:
         """Graph distance from each current viewpoint to local viewpoint indices [B, ...] (-1 -> inf)."""
@@ -284,8 +285,11 @@ class EpisodeBatch:
     def _switch_subtasks(self) -> None:
         """Move to the next goal set where the viewpoint is exactly a goal of a non-final subtask."""
         non_final = self.subtask < self.n_subtasks - 1
+        self._current_goals = self.goals[self.rows, self.subtask]
         self.switched = non_final & self.at_goal()
-        self.subtask = self.subtask + self.switched
+        if self.switched.any():
+            self.subtask = self.subtask + self.switched
+            self._current_goals = self.goals[self.rows, self.subtask]
 
     @property
     def done(self) -> bool:

@@ -1,0 +1,161 @@
+"""Training and evaluation end to end on a tiny generated world: resume, SIGKILL, DDP, evaluator."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from agent_world import TINY_CONFIG, make_tiny_root
+from vnla_tools.agent.checkpoint import load_checkpoint
+from vnla_tools.agent.config import load_config
+from vnla_tools.agent.evaluator import evaluate
+from vnla_tools.agent.trainer import train
+from vnla_tools.episodes import EPISODE_SCHEMA
+from vnla_tools.errors import DataError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("agent")
+    root = make_tiny_root(folder / "world")
+    config_file = folder / "tiny.json"
+    config_file.write_text(json.dumps(TINY_CONFIG))
+    return root, config_file
+
+
+def weights(path: Path) -> dict[str, torch.Tensor]:
+    return load_checkpoint(path)["model"]
+
+
+def test_train_writes_run_folder_and_resume_equals_straight_run(tiny, tmp_path):
+    root, config_file = tiny
+    config = load_config(config_file)
+    straight = train(config, root, tmp_path / "a", progress=False)
+    assert straight.iterations == 4
+    run = tmp_path / "a"
+    for name in ("config.json", "manifest.json", "vocab.txt", "metrics.csv", "checkpoints/last.pt"):
+        assert (run / name).exists(), name
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert set(manifest["data"]["task_files"]) == {"train", "val_seen", "val_unseen"}
+    assert len((run / "metrics.csv").read_text().strip().split("\n")) == 3  # header + iterations 2, 4
+    assert any((run / "checkpoints").glob("best_*.pt"))
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert state["finished"] and state["config"]["hidden_size"] == 16 and state["manifest"]["seed"] == 1
+    with pytest.raises(DataError):
+        train(config, root, run, progress=False)
+    half = load_config(config_file, {"n_iters": 2})
+    train(half, root, tmp_path / "b", progress=False)
+    resumed = train(load_config(config_file), root, tmp_path / "b", resume=True, progress=False)
+    assert resumed.iterations == 4
+    wa, wb = weights(run / "checkpoints" / "last.pt"), weights(tmp_path / "b" / "checkpoints" / "last.pt")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert (tmp_path / "b" / "metrics.csv").read_text() .count("\n") == 3
+
+
+def test_sigkill_then_resume_keeps_last_checkpoint(tiny, tmp_path):
+    root, config_file = tiny
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-c", "import cli; cli.main()", "train", "--data", str(root.path), "--config", str(config_file),
+           "--out", str(run), "--iters", "400"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = run / "checkpoints" / "last.pt"
+    deadline = time.time() + 240
+    while not last.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    state = load_checkpoint(last)  # never torn
+    killed_at = state["iteration"]
+    assert 2 <= killed_at < 400 and not state.get("finished")
+    done = subprocess.run(cmd[:-2] + ["--iters", str(killed_at + 2), "--resume"], cwd=REPO, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    final = load_checkpoint(last)
+    assert final["finished"] and final["iteration"] == killed_at + 2
+
+
+def _ddp_worker(rank: int, world: int, port: int, root_path: str, config_file: str, out: str) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world))
+    torch.set_num_threads(1)
+    from torch import distributed as dist
+
+    from vnla_tools.agent.data import AgentData
+    from vnla_tools.agent.trainer import Trainer
+    from vnla_tools.io.dataroot import DataRoot
+
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    config = load_config(config_file)
+    data = AgentData(DataRoot(Path(root_path)), config)
+    data.load_scans(["train"])
+    trainer = Trainer(config, data, data.build_vocab(), torch.device("cpu"), rank, world)
+    before = torch.cat([p.detach().flatten() for p in trainer.model.parameters()]).clone()
+    trainer.step()
+    after = torch.cat([p.detach().flatten() for p in trainer.model.parameters()])
+    gathered = [torch.zeros_like(after) for _ in range(world)]
+    dist.all_gather(gathered, after)
+    if rank == 0:
+        torch.save({"before": before, "gathered": gathered}, out)
+    dist.destroy_process_group()
+
+
+def test_ddp_two_gloo_processes_share_weights_after_a_step(tiny, tmp_path):
+    root, config_file = tiny
+    out = tmp_path / "ddp.pt"
+    port = 29500 + os.getpid() % 1000
+    torch.multiprocessing.spawn(_ddp_worker, args=(2, port, str(root.path), str(config_file), str(out)), nprocs=2)
+    result = torch.load(out)
+    a, b = result["gathered"]
+    assert torch.equal(a, b)
+    assert not torch.equal(a, result["before"])
+
+
+def test_teacher_through_the_evaluator_succeeds_everywhere(tiny, tmp_path):
+    root, config_file = tiny
+    config = load_config(config_file)
+    metrics, out = evaluate(root, config, "test_seen", seeds=(123, 435), policy="teacher", out_dir=tmp_path / "t",
+                            time_budget="max", progress=False)
+    assert metrics["success_rate"] == 1.0 and metrics["per_seed"]["435"]["success_rate"] == 1.0
+    assert metrics["oracle_rate"] == 1.0 and metrics["nav_error"] == 0.0
+    table = pq.read_table(out / "episodes.parquet")
+    assert table.schema.equals(EPISODE_SCHEMA)
+    assert table.num_rows == 2 * len(json.loads(root.task_file("asknav", "test_seen").read_text()))
+    rows = table.to_pylist()
+    assert all(len(r["trajectory"]) == len(r["actions"]) + 1 == len(r["step_lengths"]) + 2 - 1 for r in rows)
+    assert len({r["task_id"] for r in rows}) == table.num_rows // 2
+    walk, _ = evaluate(root, config, "test_seen", seeds=(123,), policy="random-walk", out_dir=tmp_path / "w", progress=False)
+    assert walk["success_rate"] < 1.0
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["policy"] == "teacher" and set(saved["mean"]) >= {"success_rate", "oracle_rate", "room_success_rate", "nav_error", "length", "steps"}
+
+
+def test_model_evaluation_uses_the_run_and_respects_ask_budget(tiny, tmp_path):
+    root, config_file = tiny
+    config = load_config(config_file)
+    train(config, root, tmp_path / "run", progress=False)
+    from vnla_tools.agent.evaluator import run_config
+
+    metrics, out = evaluate(root, run_config(tmp_path / "run"), "test_seen", seeds=(123,), policy="model",
+                            run_dir=tmp_path / "run", progress=False)
+    assert metrics["checkpoint"].endswith("best_val_seen.pt")
+    rows = pq.read_table(out / "episodes.parquet").to_pylist()
+    assert all(len(r["ask_steps"]) <= r["ask_budget"] for r in rows)
+    assert all(len(r["ask_reasons"]) == len(r["ask_steps"]) for r in rows)
+    first, _ = evaluate(root, config, "test_seen", seeds=(123,), policy="model", ask_policy="first",
+                        run_dir=tmp_path / "run", out_dir=tmp_path / "f", progress=False)
+    rows = pq.read_table(tmp_path / "f" / "episodes.parquet").to_pylist()
+    assert sum(len(r["ask_steps"]) for r in rows) > 0
+    with pytest.raises(DataError):
+        evaluate(root, config, "test_seen", policy="model", run_dir=None, progress=False)
