@@ -299,6 +299,10 @@ class BatchSimulator:
         self._action_shape = (len(global_ix), 3)
         self._view_record, self._view_count_u, self._view_after = t.view_record, t.view_count.view(np.uint64), t.view_after
         self._step = step  # every episode of a batch starts together and counts every call
+        k, b = t.K, len(global_ix)
+        self._grid_shape, self._byte_shape = (b, self._record_width), (b, 4 * self._record_width)
+        self._cols = [slice(part * k, (part + 1) * k) for part in range(RECORD_PARTS)]
+        self._mask_cols = slice(4 * RECORD_PARTS * k, (4 * RECORD_PARTS + 1) * k)
         self._refresh(global_ix * NUM_VIEWS + view_index, view_index)
 
     def _refresh(self, row: np.ndarray, view_index: np.ndarray) -> None:
@@ -343,33 +347,27 @@ class BatchSimulator:
     @property
     def nav_ix(self) -> np.ndarray:
         """[B, K] int32 viewpoint_ix of the navigable list, -1 padded; column 0 = current viewpoint."""
-        return self._words.reshape(len(self._row), self._record_width)[:, : self.tables.K]
-
-    def _rel(self, part: int) -> np.ndarray:
-        k = self.tables.K
-        return self._words.view(np.float32).reshape(len(self._row), self._record_width)[:, part * k : (part + 1) * k]
+        return self._words.reshape(self._grid_shape)[:, self._cols[0]]
 
     @property
     def nav_rel_heading(self) -> np.ndarray:
         """[B, K] float32 heading of each candidate relative to the camera, positive to the right."""
-        return self._rel(1)
+        return self._words.view(np.float32).reshape(self._grid_shape)[:, self._cols[1]]
 
     @property
     def nav_rel_elevation(self) -> np.ndarray:
         """[B, K] float32 elevation of each candidate relative to the camera."""
-        return self._rel(2)
+        return self._words.view(np.float32).reshape(self._grid_shape)[:, self._cols[2]]
 
     @property
     def nav_rel_distance(self) -> np.ndarray:
         """[B, K] float32 3-D distance to each candidate."""
-        return self._rel(3)
+        return self._words.view(np.float32).reshape(self._grid_shape)[:, self._cols[3]]
 
     @property
     def nav_mask(self) -> np.ndarray:
         """[B, K] bool, True for the ``nav_count`` real entries."""
-        k = self.tables.K
-        start = 4 * RECORD_PARTS * k
-        return self._words.view(np.bool_).reshape(len(self._row), 4 * self._record_width)[:, start : start + k]
+        return self._words.view(np.bool_).reshape(self._byte_shape)[:, self._mask_cols]
 
     # --- stepping -------------------------------------------------------------------------
 
