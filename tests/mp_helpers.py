@@ -55,3 +55,19 @@ def teacher_length(graph: NavGraph, start: int, heading: float, goals: list[int]
     """Length of the ordered single-goal teacher rollout, from the reference teacher."""
     actions, _ = teacher_trajectory_ordered(graph, graph.ids[start], heading, [[graph.ids[g]] for g in goals])
     return len(actions)
+
+
+def write_connectivity(root, graph: NavGraph) -> None:
+    """Write ``graph`` as ``<root>/connectivity/<scan>_connectivity.json`` (formats.md §3)."""
+    import json
+    from pathlib import Path
+
+    folder = Path(root) / "connectivity"
+    folder.mkdir(parents=True, exist_ok=True)
+    items = []
+    for k, vp in enumerate(graph.ids):
+        x, y, z = graph.positions[k]
+        pose = [1.0, 0.0, 0.0, float(x), 0.0, 1.0, 0.0, float(y), 0.0, 0.0, 1.0, float(z), 0.0, 0.0, 0.0, 1.0]
+        row = [bool(v) for v in graph.adjacency[k]]
+        items.append({"image_id": vp, "pose": pose, "included": True, "visible": row, "unobstructed": row, "height": 1.5})
+    (folder / f"{graph.scan}_connectivity.json").write_text(json.dumps(items))

@@ -164,6 +164,8 @@ class HouseContext:
         if goals is None:
             goals = sorted({g for item in house.items for g in item.goals})
         self.legs = HouseLegs(house.graph, np.array(sorted(set(goals)), dtype=np.int64))
+        self._paths: dict[tuple[int, int], list[str]] = {}
+        self._legs: dict[tuple[int, int], tuple[list[list[int]], int]] = {}
 
     def chain(self, starts: np.ndarray, states: np.ndarray, goals: np.ndarray, check_paths: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Path check and teacher length of ordered single-goal legs, for many combinations at once.
@@ -196,17 +198,36 @@ class HouseContext:
         return code, np.minimum(total, INCOMPLETE)
 
     def replay(self, start: int, state: int, goals: Sequence[int]) -> tuple[list[str], list[list[int]]]:
-        """Stored path (P1 + P2[1:] + ...) and teacher trajectory of one goal combination."""
-        graph = self.graph
-        path = [start]
+        """Stored path (P1 + P2[1:] + ...) and teacher trajectory of one goal combination.
+
+        Legs and shortest paths are cached: candidates of one house share most of them.
+        """
+        path = [self.graph.ids[start]]
         actions: list[list[int]] = []
+        prev = start
         for goal in goals:
-            path.extend(graph.path_indices(path[-1], goal)[1:])
+            path.extend(self._path(prev, goal))
+            leg, state = self._leg(goal, state)
+            actions.extend(leg)
+            prev = goal
+        return path, actions
+
+    def _path(self, a: int, b: int) -> list[str]:
+        """Viewpoint ids of the stored shortest path a -> b without its first node (cached)."""
+        key = (a, b)
+        found = self._paths.get(key)
+        if found is None:
+            found = self._paths[key] = [self.graph.ids[v] for v in self.graph.path_indices(a, b)[1:]]
+        return found
+
+    def _leg(self, goal: int, state: int) -> tuple[list[list[int]], int]:
+        key = (goal, state)
+        found = self._legs.get(key)
+        if found is None:
             slot = int(self.legs.slots(np.array([goal]))[0])
             self.legs.ensure(np.array([slot]))
-            leg, state = self.legs.actions(slot, state)
-            actions.extend(leg)
-        return [graph.ids[v] for v in path], actions
+            found = self._legs[key] = self.legs.actions(slot, state)
+        return found
 
 
 @dataclass
