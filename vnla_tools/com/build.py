@@ -5,10 +5,9 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
 
 import numpy as np
-from gensim.models import KeyedVectors
 
 from vnla_tools import __version__
 from vnla_tools.com.figures import Crop, parse_crop
@@ -19,6 +18,9 @@ from vnla_tools.com.wordvectors import load_glove, package_glove_files
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.house import House
 from vnla_tools.io.labels import OBJECTS_FILE, REGION_LABELS_FILE
+
+if TYPE_CHECKING:
+    from gensim.models import KeyedVectors
 
 VARIANT_TITLES = {
     "com": "COM: object co-occurrence",

@@ -7,9 +7,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Rectangle
-
 from vnla_tools.errors import DataError
 
 Crop = tuple[tuple[int, int], tuple[int, int]]
@@ -71,6 +68,9 @@ def plot_com_heatmap(
     the labels stay legible, the zoomed panel labels every item. ``crop`` defaults to the densest
     30-item window on the diagonal. Yellow = high (viridis); one shared colour bar.
     """
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
     matrix = np.asarray(matrix, dtype=np.float64)
     n_rows, n_cols = matrix.shape
     if len(labels) != n_rows or n_rows != n_cols:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from gensim.models import KeyedVectors
 
 from vnla_tools.com.counting import (
     RO_COUNTS,
@@ -18,6 +18,9 @@ from vnla_tools.com.normalise import NORMS, normalise
 from vnla_tools.com.wordvectors import load_glove, similarity_matrix
 from vnla_tools.errors import DataError
 from vnla_tools.io.labels import accepted_objects, com_room_words
+
+if TYPE_CHECKING:
+    from gensim.models import KeyedVectors
 
 VARIANTS = ("com", "ro", "ws")
 WS_NORMALISATIONS = ("clip", "none")

@@ -9,12 +9,14 @@ file (``word v1 ... v50`` per line, optional word2vec header) can be given inste
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
-from gensim.models import KeyedVectors
 
 from vnla_tools.errors import DataError
+
+if TYPE_CHECKING:
+    from gensim.models import KeyedVectors
 
 PACKAGE_EMBEDDINGS = "glove_6B_50d_emb.npy"
 PACKAGE_INDEX = "glove_6B_index.parquet"
@@ -44,6 +46,8 @@ def load_package_glove() -> KeyedVectors:
         raise DataError(
             f"embedding rows ({vectors.shape[0]}) do not match index words ({len(words)})", path=emb_path
         )
+    from gensim.models import KeyedVectors
+
     kv = KeyedVectors(vector_size=vectors.shape[1], dtype=np.float32)
     kv.add_vectors(words, vectors.astype(np.float32, copy=False))
     return kv
@@ -83,6 +87,8 @@ def load_text_glove(path: str | Path) -> KeyedVectors:
         words.append(tokens[0])
     if dim is None:
         raise DataError("GloVe file holds no vectors", path=path)
+    from gensim.models import KeyedVectors
+
     kv = KeyedVectors(vector_size=dim, dtype=np.float32)
     kv.add_vectors(words, np.stack(rows))
     return kv
