@@ -153,6 +153,7 @@ class NavTables:
 
     @classmethod
     def build(cls, graphs: Mapping[str, NavGraph]) -> "NavTables":
+        """Stack the scans and compute every viewpoint's 36 navigable lists (vectorised per scan)."""
         if not graphs:
             raise DataError("a simulator needs at least one navigation graph", field="graphs")
         scans = list(graphs)
@@ -161,8 +162,8 @@ class NavTables:
         per_scan = [_scan_view_lists(graphs[s].positions, graphs[s].adjacency) for s in scans]
         k = max(ix.shape[2] for ix, _, _ in per_scan)
         total = int(offset[-1])
-        view_ix = np.full((total, NUM_VIEWS, k), -1, dtype=np.intp)
-        view_rel = np.zeros((3, total, NUM_VIEWS, k))
+        view_ix = np.full((total, NUM_VIEWS, k), -1, dtype=np.int32)
+        view_rel = np.zeros((3, total, NUM_VIEWS, k), dtype=np.float32)
         view_count = np.zeros((total, NUM_VIEWS), dtype=np.intp)
         for s, (ix, rel, count) in enumerate(per_scan):
             a, b, w = offset[s], offset[s + 1], ix.shape[2]
@@ -179,7 +180,7 @@ class NavTables:
         words = np.empty((rows, RECORD_PARTS, k), dtype=np.int32)
         flat_ix = view_ix.reshape(rows, k)
         words[:, 0] = flat_ix
-        words[:, 1:4] = view_rel.reshape(3, rows, k).transpose(1, 0, 2).astype(np.float32).view(np.int32)
+        words[:, 1:4] = view_rel.reshape(3, rows, k).transpose(1, 0, 2).view(np.int32)
         row_scan_offset = np.repeat(offset[scan_of], NUM_VIEWS)[:, None]
         words[:, 4] = np.where(flat_ix >= 0, (row_scan_offset + flat_ix) * NUM_VIEWS, -1)
         return cls(
