@@ -61,7 +61,8 @@ class ReplayReport:
     trajectories: int = 0
     fields: dict[str, FieldAgreement] = field(default_factory=dict)
 
-    def field(self, name: str, exact: bool = True) -> FieldAgreement:
+    def agreement(self, name: str, exact: bool = True) -> FieldAgreement:
+        """The (new or running) agreement record of field ``name``."""
         if name not in self.fields:
             self.fields[name] = FieldAgreement(name, exact)
         return self.fields[name]
@@ -167,7 +168,7 @@ def replay_traces(sim: BatchSimulator, recs: list[dict], report: ReplayReport, l
         actions = np.zeros((len(recs), 3), dtype=np.int64)
         actions[live] = [r["steps"][t]["action"] for r, on in zip(recs, live) if on]
         valid = (actions[:, 0] >= 0) & (actions[:, 0] < sim.nav_count)
-        report.field("action index valid").add(valid[live])
+        report.agreement("action index valid").add(valid[live])
         actions[~valid] = 0  # a recorded move our list cannot make: counted above, replayed as a no-op
         sim.make_actions(actions)
         ours = [s for s, on in zip(sim.states(), live) if on]
@@ -176,16 +177,16 @@ def replay_traces(sim: BatchSimulator, recs: list[dict], report: ReplayReport, l
 
 def _compare_states(ours: list[dict], gold: list[dict], report: ReplayReport) -> None:
     for s, g in zip(ours, gold):
-        report.field("viewpoint").add(s["viewpoint"] == g["viewpoint"])
-        report.field("viewIndex").add(s["view_index"] == g["viewIndex"])
-        report.field("step").add(s["step"] == g["step"])
+        report.agreement("viewpoint").add(s["viewpoint"] == g["viewpoint"])
+        report.agreement("viewIndex").add(s["view_index"] == g["viewIndex"])
+        report.agreement("step").add(s["step"] == g["step"])
         ids, gids = [n[0] for n in s["navigable"]], [n[0] for n in g["navigable"]]
-        report.field("navigable ids (ordered)").add(ids == gids)
-        report.field("heading", exact=False).add_close([s["heading"]], [g["heading"]])
-        report.field("elevation", exact=False).add_close([s["elevation"]], [g["elevation"]])
+        report.agreement("navigable ids (ordered)").add(ids == gids)
+        report.agreement("heading", exact=False).add_close([s["heading"]], [g["heading"]])
+        report.agreement("elevation", exact=False).add_close([s["elevation"]], [g["elevation"]])
         if ids == gids:
             for k, name in enumerate(("rel_heading", "rel_elevation", "rel_distance"), start=1):
-                report.field(name, exact=False).add_close([n[k] for n in s["navigable"]], [n[k] for n in g["navigable"]])
+                report.agreement(name, exact=False).add_close([n[k] for n in s["navigable"]], [n[k] for n in g["navigable"]])
 
 
 def replay_teacher(graphs: dict[str, NavGraph], recs: list[dict], report: ReplayReport, lines: list[int], path: str | Path = "") -> None:
@@ -202,15 +203,15 @@ def replay_teacher(graphs: dict[str, NavGraph], recs: list[dict], report: Replay
     for rec, (actions, viewpoints) in zip(recs, rolled):
         gold_actions = [list(a) for a in rec["actions"]]
         n = max(len(actions), len(gold_actions))
-        report.field("teacher action").add([i < len(actions) and i < len(gold_actions) and actions[i] == gold_actions[i] for i in range(n)])
-        report.field("teacher actions (episode)").add(actions == gold_actions)
-        report.field("teacher viewpoints").add(viewpoints == rec["viewpoints"])
+        report.agreement("teacher action").add([i < len(actions) and i < len(gold_actions) and actions[i] == gold_actions[i] for i in range(n)])
+        report.agreement("teacher actions (episode)").add(actions == gold_actions)
+        report.agreement("teacher viewpoints").add(viewpoints == rec["viewpoints"])
         graph = graphs[rec["scan"]]
         start = graph.ix(rec["start_viewpoint"])
         goals = [graph.ix(g) for g in rec["goal_viewpoints"]]
         dist = graph.distances[start, goals]
         nearest = goals[int(np.argmin(dist))]
         if "shortest_path" in rec:
-            report.field("shortest_path").add([graph.ids[i] for i in graph.path_indices(start, nearest)] == rec["shortest_path"])
+            report.agreement("shortest_path").add([graph.ids[i] for i in graph.path_indices(start, nearest)] == rec["shortest_path"])
         if "shortest_distance" in rec:
-            report.field("shortest_distance", exact=False).add_close([float(np.min(dist))], [rec["shortest_distance"]])
+            report.agreement("shortest_distance", exact=False).add_close([float(np.min(dist))], [rec["shortest_distance"]])
