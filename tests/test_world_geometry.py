@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components
 
-from vnla_tools.world.layout import squarify, make_layout
+from vnla_tools.world.layout import MIN_ROOM_SIDE_M, make_layout, squarify
 from vnla_tools.world.priors import load_priors
 from vnla_tools.world.viewpoints import gabriel_graph, crosses_opening, place_viewpoints
 
@@ -33,8 +33,16 @@ def test_crosses_opening() -> None:
 def test_squarify_tiles_the_box_in_proportion(areas: list[float]) -> None:
     boxes = np.array(squarify((0.0, 0.0, 12.0, 8.0), areas))
     got = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    assert np.allclose(got, 96.0 * np.array(areas) / sum(areas))
+    assert np.isclose(got.sum(), 96.0)  # the rooms tile the box ...
     assert (boxes[:, :2] >= -1e-9).all() and (boxes[:, 2] <= 12 + 1e-9).all() and (boxes[:, 3] <= 8 + 1e-9).all()
+    inter_x = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
+    inter_y = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
+    overlap = np.clip(inter_x, 0, None) * np.clip(inter_y, 0, None)
+    assert np.allclose(overlap - np.diag(overlap.diagonal()), 0, atol=1e-9)  # ... without overlaps
+    if len(areas) == 2:  # one cut: neither room thinner than the minimum side ...
+        assert (np.minimum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]) >= MIN_ROOM_SIDE_M - 1e-9).all()
+        if max(areas) / min(areas) < 3:  # ... and similar rooms exactly in proportion
+            assert np.allclose(got, 96.0 * np.array(areas) / sum(areas))
 
 
 def test_layouts_rooms_doors_and_viewpoints() -> None:

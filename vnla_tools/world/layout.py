@@ -18,6 +18,7 @@ from scipy.sparse.csgraph import connected_components
 from vnla_tools.world.priors import LevelProgram, WorldPriors
 
 MIN_SHARED_WALL_M = 1.0
+MIN_ROOM_SIDE_M = 1.3
 DOOR_MARGIN_M = 0.1
 
 
@@ -70,21 +71,42 @@ def _mean_area(priors: WorldPriors, letter: str) -> float:
     return float(np.sqrt(lo * hi))
 
 
+def _strip_aspect(width: float, depth: float, count: int) -> float:
+    """Aspect ratio of the cells when a ``width`` x ``depth`` box is cut into ``count`` strips along its long side."""
+    long, short = max(width, depth), max(min(width, depth), 1e-9)
+    cell = long / count
+    return max(cell / short, short / cell)
+
+
 def squarify(box: tuple[float, float, float, float], areas: list[float]) -> list[tuple[float, float, float, float]]:
-    """Cut ``box`` into rectangles proportional to ``areas`` (in order), halving the list by area each time."""
+    """Cut ``box`` into rectangles about proportional to ``areas``, keeping the order (neighbours in the list
+    stay neighbours): each cut takes the split point and direction whose two parts have the squarest rooms,
+    widened where needed so that no part is thinner than ``MIN_ROOM_SIDE_M``."""
     if len(areas) == 1:
         return [box]
-    cum = np.cumsum(areas)
-    split = int(np.argmin(np.abs(cum[:-1] - cum[-1] / 2))) + 1
-    frac = cum[split - 1] / cum[-1]
     xlo, ylo, xhi, yhi = box
-    if xhi - xlo >= yhi - ylo:
-        xm = xlo + frac * (xhi - xlo)
-        first, second = (xlo, ylo, xm, yhi), (xm, ylo, xhi, yhi)
+    w, d = xhi - xlo, yhi - ylo
+    cum = np.cumsum(areas)
+    best = None
+    for k in range(1, len(areas)):
+        frac = cum[k - 1] / cum[-1]
+        for axis in (0, 1):
+            first = (frac * w, d) if axis == 0 else (w, frac * d)
+            second = ((1 - frac) * w, d) if axis == 0 else (w, (1 - frac) * d)
+            score = max(_strip_aspect(*first, k), _strip_aspect(*second, len(areas) - k))
+            if best is None or score < best[0] - 1e-12:
+                best = (score, k, axis, frac)
+    _, k, axis, frac = best
+    span = w if axis == 0 else d
+    if span >= 2 * MIN_ROOM_SIDE_M:  # no sliver rooms: a part is at least MIN_ROOM_SIDE_M thick
+        frac = float(np.clip(frac, MIN_ROOM_SIDE_M / span, 1 - MIN_ROOM_SIDE_M / span))
+    if axis == 0:
+        xm = xlo + frac * w
+        parts = (xlo, ylo, xm, yhi), (xm, ylo, xhi, yhi)
     else:
-        ym = ylo + frac * (yhi - ylo)
-        first, second = (xlo, ylo, xhi, ym), (xlo, ym, xhi, yhi)
-    return squarify(first, areas[:split]) + squarify(second, areas[split:])
+        ym = ylo + frac * d
+        parts = (xlo, ylo, xhi, ym), (xlo, ym, xhi, yhi)
+    return squarify(parts[0], areas[:k]) + squarify(parts[1], areas[k:])
 
 
 def _arrange(
