@@ -285,7 +285,7 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
     torch.set_num_threads(threads)
     config = load_config(config_name, {"n_iters": iters, "seed": seed})
     run_dir = out or Path("runs") / config["name"]
-    summary = train(config, root_of(data), run_dir, device=device, resume=resume, force=force)
+    summary = train(config, root_of(data), run_dir, device=device, resume=resume, force=force, n_iters=iters)
     best = ", ".join(f"{k} {v:.3f}" for k, v in summary.best.items())
     click.echo(f"train: {summary.iterations} iterations in {summary.wall_s:.0f} s -> {run_dir} (best success: {best})")
 

@@ -57,7 +57,7 @@ def test_train_writes_run_folder_and_resume_equals_straight_run(tiny, tmp_path):
         train(config, root, run, progress=False)
     half = load_config(config_file, {"n_iters": 2})
     train(half, root, tmp_path / "b", progress=False)
-    resumed = train(load_config(config_file), root, tmp_path / "b", resume=True, progress=False)
+    resumed = train(load_config(config_file), root, tmp_path / "b", resume=True, progress=False, n_iters=4)
     assert resumed.iterations == 4
     wa, wb = weights(run / "checkpoints" / "last.pt"), weights(tmp_path / "b" / "checkpoints" / "last.pt")
     assert all(torch.equal(wa[k], wb[k]) for k in wa)

@@ -9,14 +9,16 @@ from typing import Any
 
 import torch
 
+from vnla_tools.agent.com_module import build_com_module
 from vnla_tools.agent.model import VNLAModel, init_parameters
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_output
+from vnla_tools.io.dataroot import DataRoot
 
 
-def build_model(config: dict[str, Any], vocab_size: int, seed: int, device: torch.device) -> VNLAModel:
-    """The model with weights drawn from a generator seeded by ``seed``."""
-    model = VNLAModel(config, vocab_size)
+def build_model(config: dict[str, Any], vocab_size: int, seed: int, device: torch.device, root: DataRoot | None = None) -> VNLAModel:
+    """The model with weights drawn from a generator seeded by ``seed``; ``root`` supplies the COM matrix (com_module)."""
+    model = VNLAModel(config, vocab_size, build_com_module(config, root))
     init_parameters(model, torch.Generator().manual_seed(seed))
     return model.to(device)
 

@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import data_specs
+from vnla_tools.agent.com_module import com_settings
+from vnla_tools.agent.multipriority import check_mp_tasks
 from vnla_tools.errors import DataError
 from vnla_tools.nav.actions import END, FIRST_GOAL, FORWARD, IGNORE, START
 
@@ -75,6 +77,7 @@ DEFAULTS: dict[str, Any] = {
     "val_max_tasks": 0,  # 0 = every validation task
     "feature_dim": 0,  # synthetic feature stores: dimension to build (0 = img_feature_size)
     "com": None,  # COM module settings (issue 7); None = off
+    "mp_tasks": None,  # multi-priority task folder <root>/mp/<mp_tasks>/ (explicit, implicit, noroom, explicit_3, ...)
 }
 
 CHOICES: dict[str, tuple[Any, ...]] = {
@@ -161,6 +164,8 @@ def validate_config(config: dict[str, Any], path: Path | None = None) -> None:
         raise DataError("nav_classes must be distinct agent action indices", path=path, field="nav_classes")
     if START in classes and FIRST_GOAL in classes:
         raise DataError("nav_classes holds either <start> (compat) or <first_goal> (intent)", path=path, field="nav_classes")
+    com_settings(config["com"])
+    check_mp_tasks(config["mp_tasks"])
     for key in ("batch_size", "n_iters", "log_every", "save_every", "max_episode_length", "max_ask_budget"):
         if not isinstance(config[key], int) or config[key] <= 0:
             raise DataError("must be a positive integer", path=path, field=key)

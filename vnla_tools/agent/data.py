@@ -10,6 +10,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from vnla_tools.agent.multipriority import MP_TOKENS, mp_task_file
 from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, load_tasks, train_time_budget
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.errors import DataError
@@ -68,7 +69,11 @@ class AgentData:
         self._rooms: dict[str, tuple[dict[str, str], dict[str, int]]] = {}
 
     def task_file(self, split: str) -> Path:
-        return self.task_files.get(split, self.root.task_file(self.kind, split))
+        if split in self.task_files:
+            return self.task_files[split]
+        if self.config.get("mp_tasks"):
+            return mp_task_file(self.root, self.config, split)
+        return self.root.task_file(self.kind, split)
 
     def tasks(self, split: str) -> list[AgentTask]:
         if split not in self._tasks:
@@ -118,6 +123,8 @@ class AgentData:
             base = read_vocab(path)
         else:
             base = build_vocab((t.instruction for t in self.tasks("train")), self.config["min_word_count"])
+        if self.config.get("mp_tasks"):
+            base = base.merged(MP_TOKENS)
         return base.merged(subgoal_vocab(self.config["advisor"]).tokens[3:])
 
     @cached_property

@@ -20,8 +20,10 @@ import torch
 
 from vnla_tools.agent.config import validate_config
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
+from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
+from vnla_tools.agent.multipriority import ordered_completion
 from vnla_tools.agent.rollout import ASK_POLICIES, NAV_POLICIES, Rollout, RolloutMode
 from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import build_vocab, read_vocab, subgoal_vocab
@@ -103,6 +105,7 @@ def episode_records(data: AgentData, batch: EpisodeBatch, recorded: int, split: 
                 "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
                 "short_path_length": int(task.extra.get("short_path_length", -1)),
                 "long_path_length": int(task.extra.get("long_path_length", -1)),
+                "subtask_completion": ordered_completion(goal_dists, data.config["success_radius"]),
             }
         )
     return rows
@@ -131,7 +134,8 @@ def rollout_split(
     rows: list[dict[str, Any]] = []
     losses = []
     for part, recorded in visit_order(len(tasks), batch_size, order_rng):
-        batch = EpisodeBatch(sim, data.features, [tasks[i] for i in part], budgets[part], settings, env_rng)
+        features = data.features if rollout.model is not None else None  # reference policies see no images
+        batch = EpisodeBatch(sim, features, [tasks[i] for i in part], budgets[part], settings, env_rng)
         with torch.no_grad():
             result = rollout(batch, mode, gen, walk_rng)
         if result.loss is not None:
@@ -215,10 +219,11 @@ def evaluate(
         ckpt_path = checkpoint_for(run_dir, split, checkpoint)
         state = load_checkpoint(ckpt_path, dev)
         vocab = read_vocab(run_dir / "vocab.txt")
-        model = build_model(config, len(vocab), config["seed"], dev)
+        model = build_model(config, len(vocab), config["seed"], dev, root)
         model.load_state_dict(state["model"])
         model.eval()
         info.update(checkpoint=str(ckpt_path), checkpoint_iteration=int(state["iteration"]))
+        info.update(detection_report(model, data, {t.scan for t in data.tasks(split)}))  # COM Output A vs labels in view
     else:
         model = None
         vocab = build_vocab([]).merged(subgoal_vocab(config["advisor"]).tokens[3:])

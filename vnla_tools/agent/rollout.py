@@ -150,6 +150,10 @@ class Rollout(nn.Module):
                         ask_loss = _masked_ce(out1.ask_logits, ask_t)
                         ask_sum += float(ask_loss.detach())
                         step_loss = step_loss + ask_loss
+                    aux = getattr(self.model.extra_module, "auxiliary_loss", None)  # COM detection loss (com_module)
+                    aux_loss = aux(batch, feat) if aux is not None else None
+                    if aux_loss is not None:
+                        step_loss = step_loss + aux_loss
                     total = step_loss if total is None else total + step_loss
                 own = self._model_actions(out2.nav_logits, out2.nav_softmax, mode, targets, generator)
             action = batch.force(own) if mode.train_conditions else own

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from vnla_tools.agent.multipriority import n_subtask_task
 from vnla_tools.errors import DataError
 from vnla_tools.io.tasks import read_tasks
 
@@ -49,6 +50,9 @@ def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> l
     """Expand validated task items (``read_tasks``) into episodes; ``kind`` names original tasks."""
     out: list[AgentTask] = []
     for item in items:
+        if "goal_viewpoints_per_subtask" in item:  # N-subtask multi-priority item (multipriority.py)
+            out.append(n_subtask_task(item))
+            continue
         lengths = tuple(len(t) for t in item.get("trajectories", []))
         if "first_goal_viewpoints" in item:
             ttype = _task_type(item, kind)

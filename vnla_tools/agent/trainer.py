@@ -33,8 +33,8 @@ from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.evaluator import rollout_split, score
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
+from vnla_tools.agent.multipriority import selection_score
 from vnla_tools.agent.rollout import Rollout, RolloutMode
-from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import write_json, write_text
@@ -136,7 +136,7 @@ class Trainer:
         self.rank, self.world_size = rank, world_size
         seed = config["seed"]
         self.gens = Generators.seeded(seed, rank, device)
-        self.model = build_model(config, len(vocab), seed, device)
+        self.model = build_model(config, len(vocab), seed, device, data.root)
         self.model.set_generator(self.gens.dropout)
         self.rollout = Rollout(self.model, vocab, config)
         self.engine: torch.nn.Module = self.rollout
@@ -197,7 +197,8 @@ class Trainer:
         rows, _ = rollout_split(self.data, self.rollout, tasks, split, seed, RolloutMode("model", ask), "model", bs)
         metrics = score(rows, self.config["success_radius"])
         asks = np.mean([len(r["ask_steps"]) for r in rows])
-        return {"loss": loss, "success": metrics["success_rate"], "oracle": metrics["oracle_rate"], "nav_error": metrics["nav_error"], "asks": float(asks), "num": len(rows)}
+        nav_error = metrics.get("nav_error", metrics.get("second_nav_error"))  # MP: error at the last subtask
+        return {"loss": loss, "success": selection_score(metrics), "oracle": metrics.get("oracle_rate"), "nav_error": nav_error, "asks": float(asks), "num": len(rows)}
 
     # --- checkpoints -----------------------------------------------------------------------
 
@@ -249,13 +250,16 @@ def _write_csv(path: Path, rows: list[dict[str, Any]], fields: Sequence[str]) ->
     write_text(path, buffer.getvalue())
 
 
-def _distributed() -> tuple[int, int]:
-    """(rank, world size) from torchrun's environment, initialising the process group once."""
+def _distributed(device: str) -> tuple[int, int]:
+    """(rank, world size) from torchrun's environment, initialising the process group once.
+
+    Backend: NCCL for ``cuda`` (gloo with ``VNLA_DIST_BACKEND=gloo``), gloo for ``cpu``.
+    """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return 0, 1
     if not dist.is_initialized():
-        backend = "nccl" if torch.cuda.is_available() and os.environ.get("VNLA_DIST_BACKEND") != "gloo" else "gloo"
+        backend = "nccl" if device == "cuda" and os.environ.get("VNLA_DIST_BACKEND") != "gloo" else "gloo"
         dist.init_process_group(backend)
     return dist.get_rank(), dist.get_world_size()
 
@@ -268,22 +272,31 @@ def train(
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
+    n_iters: int | None = None,
     on_log: Callable[[dict[str, Any]], None] | None = None,
 ) -> TrainSummary:
-    """Train a model on ``root`` with ``config`` into ``run_dir`` (see module docstring)."""
-    rank, world = _distributed()
-    if device == "cuda" and world > 1:
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
-    dev = torch.device(device if device != "cuda" else f"cuda:{torch.cuda.current_device()}" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise DataError("--device cuda but no CUDA device is available", field="device")
+    """Train a model on ``root`` with ``config`` into ``run_dir`` (see module docstring).
+
+    With ``resume`` the run's saved config is used; ``n_iters`` (if given) extends or shortens it.
+    """
+    if device == "cuda":
+        if not torch.cuda.is_available():
+            raise DataError("--device cuda but no CUDA device is available", field="device")
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        dev = torch.device("cuda", torch.cuda.current_device())
+    else:
+        dev = torch.device("cpu")
+    rank, world = _distributed(device)
     run_dir = Path(run_dir)
     ckpt_dir = run_dir / "checkpoints"
     last_path = ckpt_dir / "last.pt"
     state = None
     if resume:
         state = load_checkpoint(last_path)
-        config = dict(state["config"], n_iters=config["n_iters"])
+        config = dict(state["config"])
+        if n_iters is not None:
+            config["n_iters"] = n_iters
     elif last_path.exists() and not force:
         raise DataError("run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir)
     data = AgentData(root, config)
