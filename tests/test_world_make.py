@@ -189,3 +189,17 @@ def test_graph_shape_close_to_matterport_even_for_a_small_world() -> None:
     degree = np.concatenate([g.adjacency.sum(axis=1)[g.included] for g in graphs]).mean()
     length = np.median(np.concatenate([g.edge_lengths for g in graphs]))
     assert 0.8 <= degree / 4.06 <= 1.25 and 0.8 <= length / 2.06 <= 1.25
+
+
+def test_resolve_data_root_falls_back_to_default_world(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from vnla_tools.io.dataroot import resolve_data_root
+    from vnla_tools.world import default
+
+    monkeypatch.setattr(default, "DEFAULT_HOUSES", 2)
+    for var in ("VNLA_DATA_DIR", "PT_DATA_DIR"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("VNLA_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    root = resolve_data_root(None, announce=False)
+    assert root.path == default.default_world_path(tmp_path / "cache")
+    assert len(load_graphs(root)) == 2
