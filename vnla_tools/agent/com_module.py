@@ -1,0 +1,271 @@
+"""The COM module (model_training.md §5): object detection head and a fixed co-occurrence matrix.
+
+The raw image feature f [B, D] passes through Linear(D→1024) → ReLU → dropout → Linear(1024→512)
+→ ReLU → dropout → Linear(512→N) → sigmoid = **Output A** (one "object seen" score per COM item);
+**Output B** = A · M with M the fixed N×N matrix written by ``vnla build-com``. The model appends B
+to the decoder LSTM input in both decoding passes (``VNLAModel.extra_module``).
+
+M is never trained: it is a *non-persistent buffer* — it follows ``.to(device)``, is not a
+parameter (so no optimizer sees it) and is **not in the checkpoint's state dict**; it is re-read
+from the data root's COM file every time the model is built, as in the original code. The file's
+SHA-256 is kept in :attr:`ComModule.matrix_sha256` (and in ``manifest.json`` of a run by the
+trainer) so a rebuilt matrix can be told apart.
+
+Beyond the dissertation (whose Output A is unconstrained): ``com.detection_loss`` > 0 adds, at
+every training step, ``coefficient · BCE(A_objects, labels in view)`` where the labels come from
+the feature store (``labels_in_view``, synthetic worlds). :func:`detection_scores` measures how
+well A predicts the labels in view on held-out views.
+
+Config value ``com``: None (off), a variant name (``"com"``/``"ro"``/``"ws"``), a path to a COM
+prefix or ``.pt`` file, or a dict with keys of :data:`COM_DEFAULTS`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from vnla_tools.agent.model import SeededDropout
+from vnla_tools.com import load_com
+from vnla_tools.errors import DataError
+from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.labels import accepted_objects
+
+COM_VARIANTS = ("com", "ro", "ws")
+COM_NORMS = ("pmi", "row")
+COM_DEFAULTS: dict[str, Any] = {
+    "variant": "com",  # com | ro | ws: which build-com output (<root>/com/<variant>_<norm>)
+    "norm": "pmi",  # pmi | row
+    "path": None,  # explicit COM prefix or .pt file (absolute, or relative to the data root)
+    "hidden_sizes": [1024, 512],  # the detection head's two hidden layers
+    "detection_loss": 0.0,  # coefficient of the BCE supervision of Output A (0 = off, the dissertation)
+}
+
+
+@dataclass(frozen=True)
+class ComSettings:
+    """Resolved ``com`` config value."""
+
+    variant: str
+    norm: str
+    path: str | None
+    hidden_sizes: tuple[int, ...]
+    detection_loss: float
+
+    def source(self, root: DataRoot | None) -> Path:
+        """The COM prefix or ``.pt`` file this setting names, on ``root``."""
+        if self.path is not None:
+            given = Path(self.path)
+            if given.is_absolute() or root is None:
+                return given
+            return root.path / given
+        if root is None:
+            raise DataError("the COM module needs a data root to find its matrix", field="com")
+        return root.com_dir / f"{self.variant}_{self.norm}"
+
+
+def com_settings(value: Any) -> ComSettings | None:
+    """Parse the ``com`` config value (None = module off); bad values are a :class:`DataError`."""
+    if value is None or value is False:
+        return None
+    if isinstance(value, str):
+        value = {"variant": value} if value in COM_VARIANTS else {"path": value}
+    if not isinstance(value, dict):
+        raise DataError("com must be null, a variant name, a path or an object", field="com")
+    unknown = sorted(set(value) - set(COM_DEFAULTS))
+    if unknown:
+        raise DataError(f"unknown com key '{unknown[0]}' (expected {', '.join(COM_DEFAULTS)})", field=f"com.{unknown[0]}")
+    merged = {**COM_DEFAULTS, **value}
+    if merged["variant"] not in COM_VARIANTS:
+        raise DataError(f"com.variant '{merged['variant']}' is not one of {', '.join(COM_VARIANTS)}", field="com.variant")
+    if merged["norm"] not in COM_NORMS:
+        raise DataError(f"com.norm '{merged['norm']}' is not one of {', '.join(COM_NORMS)}", field="com.norm")
+    hidden = merged["hidden_sizes"]
+    if not (isinstance(hidden, list) and len(hidden) == 2 and all(isinstance(h, int) and h > 0 for h in hidden)):
+        raise DataError("com.hidden_sizes must be two positive integers", field="com.hidden_sizes")
+    coef = merged["detection_loss"]
+    coef = 1.0 if coef is True else 0.0 if coef is False else coef
+    if not isinstance(coef, (int, float)) or coef < 0:
+        raise DataError("com.detection_loss must be a coefficient >= 0 (or true/false)", field="com.detection_loss")
+    return ComSettings(merged["variant"], merged["norm"], merged["path"], tuple(hidden), float(coef))
+
+
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _pt_file(source: Path) -> Path:
+    return source if source.suffix == ".pt" else source.with_name(source.name + ".pt")
+
+
+class ComModule(nn.Module):
+    """Detection head (Output A) and fixed COM (Output B = A · M); see module docstring."""
+
+    def __init__(
+        self,
+        feature_size: int,
+        matrix: torch.Tensor,
+        labels: Sequence[str],
+        hidden_sizes: Sequence[int] = (1024, 512),
+        dropout: float = 0.5,
+        detection_loss: float = 0.0,
+        matrix_sha256: str = "",
+    ) -> None:
+        super().__init__()
+        n = int(matrix.shape[0])
+        if matrix.ndim != 2 or matrix.shape[1] != n or len(labels) != n:
+            raise DataError(f"COM matrix {tuple(matrix.shape)} with {len(labels)} labels is not N x N with N labels", field="com")
+        h1, h2 = hidden_sizes
+        self.detector = nn.Sequential(
+            nn.Linear(feature_size, h1), nn.ReLU(), SeededDropout(dropout),
+            nn.Linear(h1, h2), nn.ReLU(), SeededDropout(dropout),
+            nn.Linear(h2, n),
+        )
+        self.register_buffer("matrix", matrix.detach().to(torch.float32).clone(), persistent=False)
+        self.labels = list(labels)
+        self.output_size = n
+        self.detection_coefficient = float(detection_loss)
+        self.matrix_sha256 = matrix_sha256
+        objects = {name: k for k, name in enumerate(accepted_objects())}
+        pairs = [(objects[name], col) for col, name in enumerate(self.labels) if name in objects]
+        self.register_buffer("object_ids", torch.tensor([p[0] for p in pairs], dtype=torch.long), persistent=False)
+        self.register_buffer("object_columns", torch.tensor([p[1] for p in pairs], dtype=torch.long), persistent=False)
+
+    def detect_logits(self, feature: torch.Tensor) -> torch.Tensor:
+        """Pre-sigmoid Output A [B, N]."""
+        return self.detector(feature)
+
+    def detect(self, feature: torch.Tensor) -> torch.Tensor:
+        """Output A: per-item "seen" scores in (0, 1), [B, N]."""
+        return torch.sigmoid(self.detect_logits(feature))
+
+    def forward(self, feature: torch.Tensor) -> torch.Tensor:
+        """Output B = A · M, [B, N] (the decoder's extra input)."""
+        return self.detect(feature) @ self.matrix
+
+    def detection_loss(self, feature: torch.Tensor, in_view: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Coefficient · mean BCE of Output A's object items against ``in_view`` bool [B, 289]."""
+        logits = self.detect_logits(feature)[:, self.object_columns]
+        target = torch.as_tensor(np.asarray(in_view), device=logits.device)[:, self.object_ids].to(logits.dtype)
+        return self.detection_coefficient * F.binary_cross_entropy_with_logits(logits, target)
+
+    def auxiliary_loss(self, batch: Any, feature: torch.Tensor) -> torch.Tensor | None:
+        """The rollout's per-step extra loss: detection BCE on the batch's current views (None when off)."""
+        if self.detection_coefficient <= 0:
+            return None
+        store = getattr(batch.features_store, "store", batch.features_store)  # AgentData's dense table wraps the store
+        in_view = store.labels_in_view(batch.scans, batch.sim.viewpoint_ix, batch.sim.view_index)
+        return self.detection_loss(feature, in_view)
+
+
+def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule | None:
+    """The COM module of ``config`` (None when ``com`` is off), its matrix read from ``root``."""
+    settings = com_settings(config.get("com"))
+    if settings is None:
+        return None
+    source = settings.source(root)
+    matrix, labels = load_com(source)
+    return ComModule(
+        config["img_feature_size"],
+        matrix,
+        labels,
+        settings.hidden_sizes,
+        config["dropout_ratio"],
+        settings.detection_loss,
+        _file_sha256(_pt_file(source)),
+    )
+
+
+def detection_scores(
+    module: ComModule,
+    store: Any,
+    scans: Sequence[str],
+    viewpoint_ix: np.ndarray,
+    view_index: np.ndarray,
+    batch_size: int = 2048,
+    threshold: float = 0.5,
+) -> dict[str, float]:
+    """How well Output A (object items, eval mode) predicts the labels in the given views.
+
+    ``accuracy``: share of (view, label) entries with ``A > threshold`` equal to "in view";
+    ``positive_rate`` the share of true entries, so ``1 - positive_rate`` is the all-absent
+    baseline; ``precision``, ``recall``, ``f1`` over the positive class; ``auc``: probability
+    that a random present label scores above a random absent one (ties count half).
+    """
+    was_training = module.training
+    module.eval()
+    device = module.matrix.device
+    scores, truths = [], []
+    with torch.no_grad():
+        for lo in range(0, len(viewpoint_ix), batch_size):
+            sl = slice(lo, lo + batch_size)
+            feat = torch.from_numpy(store.features(list(scans[sl]), viewpoint_ix[sl], view_index[sl])).to(device)
+            a = module.detect(feat)[:, module.object_columns].cpu().numpy()
+            truth = np.asarray(store.labels_in_view(list(scans[sl]), viewpoint_ix[sl], view_index[sl]))
+            scores.append(a)
+            truths.append(truth[:, module.object_ids.cpu().numpy()])
+    module.train(was_training)
+    a = np.concatenate(scores).ravel()
+    t = np.concatenate(truths).ravel().astype(bool)
+    pred = a > threshold
+    tp = float((pred & t).sum())
+    precision = tp / max(float(pred.sum()), 1.0)
+    recall = tp / max(float(t.sum()), 1.0)
+    return {
+        "views": int(len(viewpoint_ix)),
+        "accuracy": float((pred == t).mean()),
+        "positive_rate": float(t.mean()),
+        "precision": precision,
+        "recall": recall,
+        "f1": 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0,
+        "auc": _auc(a, t),
+        "threshold": threshold,
+    }
+
+
+def _auc(score: np.ndarray, truth: np.ndarray) -> float:
+    """Mann-Whitney AUC with average ranks for ties (NaN when one class is empty)."""
+    n_pos, n_neg = int(truth.sum()), int((~truth).sum())
+    if not n_pos or not n_neg:
+        return float("nan")
+    order = np.argsort(score, kind="stable")
+    sorted_scores = score[order]
+    ranks = np.empty(len(score), dtype=np.float64)
+    _, first, counts = np.unique(sorted_scores, return_index=True, return_counts=True)
+    avg = first + (counts - 1) / 2.0 + 1.0
+    ranks[order] = np.repeat(avg, counts)
+    return float((ranks[truth].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def held_out_views(graphs: dict, scans: Sequence[str]) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Every (viewpoint, view 0..35) of ``scans``: the views :func:`detection_scores` uses."""
+    names, vps, views = [], [], []
+    for scan in scans:
+        n = len(graphs[scan].ids)
+        names.extend([scan] * (n * 36))
+        vps.append(np.repeat(np.arange(n), 36))
+        views.append(np.tile(np.arange(36), n))
+    return names, np.concatenate(vps), np.concatenate(views)
+
+
+def detection_report(model: nn.Module | None, data: Any, scans: Sequence[str]) -> dict[str, Any]:
+    """``{"com_detection": detection_scores(...)}`` over every view of ``scans`` for a model with a COM
+    module (``{}`` without one; an ``error`` entry when the store has no labels, e.g. real features)."""
+    module = getattr(model, "extra_module", None)
+    if not isinstance(module, ComModule):
+        return {}
+    store = getattr(data.features, "store", data.features)  # AgentData's dense table wraps the store
+    try:
+        scores = detection_scores(module, store, *held_out_views(data.graphs, sorted(scans)))
+    except DataError as exc:
+        return {"com_detection": {"error": exc.message}}
+    scores["scans"] = len(set(scans))
+    scores["detection_loss"] = module.detection_coefficient
+    return {"com_detection": scores}

@@ -1,0 +1,121 @@
+"""Multi-priority agent support (oracles.md §6, model_training.md §3/§6, formats.md §5).
+
+The multi-priority oracle itself lives in the batched environment (``env.EpisodeBatch``: goals
+as ordered goal sets, switch on exact arrival, ``<first_goal>`` target on the arrival
+observation, advisor look-ahead across a switch); this module holds what is specific to the
+multi-priority *data* and *runs*:
+
+- where a config's task files are (``mp_tasks``: ``explicit``, ``implicit``, ``noroom``,
+  ``explicit_3``, ... = the folder ``<root>/mp/<mp_tasks>/`` that ``vnla gen-mp`` wrote, files
+  ``asknav_<split>.json`` or, for NoRoom, ``noroom_<split>.json``);
+- N-subtask items (``num_subtasks`` + ``*_per_subtask`` keys) as agent episodes;
+- the vocabulary words the instructions add (``first``, ``then``);
+- the validation score a multi-priority run selects on (``both_succeed_rate``);
+- per-episode subtask completion in priority order.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from vnla_tools.errors import DataError
+from vnla_tools.io.dataroot import DataRoot
+
+MP_TOKENS = ("first", "then")
+_MP_FOLDER = re.compile(r"^(explicit|implicit|noroom)(_([3-9]|[1-9][0-9]+))?$")
+
+
+def check_mp_tasks(value: Any) -> None:
+    """``mp_tasks`` must be None or a gen-mp folder name (``explicit``, ``implicit``, ``noroom``, ``explicit_3``...)."""
+    if value is None:
+        return
+    if not isinstance(value, str) or not _MP_FOLDER.match(value) or value.startswith("implicit_"):
+        raise DataError(
+            f"mp_tasks '{value}' is not explicit, implicit, noroom or explicit_N / noroom_N (N >= 3)", field="mp_tasks"
+        )
+
+
+def mp_task_file(root: DataRoot, config: dict[str, Any], split: str) -> Path:
+    """Task file of ``split`` for a multi-priority config.
+
+    NoRoom-MP has test splits only (datasets.md §5); its ``train`` split — read only for the
+    evaluation time-budget table — is the explicit folder's training file (with the same number of
+    subtasks), whose keys never match NoRoom-MP keys, so every NoRoom-MP budget is
+    max_episode_length (the spec's fallback for keys absent from training).
+    """
+    folder = config["mp_tasks"]
+    prefix = "noroom" if folder.startswith("noroom") else "asknav"
+    path = root.mp_dir(folder) / f"{prefix}_{split}.json"
+    if split == "train" and prefix == "noroom" and not path.exists():
+        return root.mp_dir(folder.replace("noroom", "explicit", 1)) / f"asknav_{split}.json"
+    return path
+
+
+def subtask_goal_sets(item: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
+    """Ordered goal sets of a multi-priority item (two-subtask keys or ``goal_viewpoints_per_subtask``)."""
+    if "goal_viewpoints_per_subtask" in item:
+        return tuple(tuple(g) for g in item["goal_viewpoints_per_subtask"])
+    return (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
+
+
+def n_subtask_task(item: dict[str, Any]) -> Any:
+    """An :class:`~vnla_tools.agent.tasks.AgentTask` from an N-subtask item (``*_per_subtask`` keys).
+
+    Task type ``explicit`` (``noroom_mp`` when the room names are empty); time-budget key =
+    (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
+    oracles.md §5's MP keys extended to N.
+    """
+    from vnla_tools.agent.tasks import AgentTask
+
+    rooms = list(item["end_region_name_per_subtask"])
+    roomless = not all(rooms)
+    key = (item["start_region_name"], *(item["object_name_per_subtask"] if roomless else rooms))
+    return AgentTask(
+        instr_id=str(item["instr_id"]),
+        scan=item["scan"],
+        start_viewpoint=item["start_viewpoint"],
+        heading=float(item["initial_heading"]),
+        instruction=item["instruction"],
+        goal_sets=subtask_goal_sets(item),
+        traj_lengths=tuple(len(t) for t in item.get("trajectories", [])),
+        budget_key=tuple(key),
+        task_type="noroom_mp" if roomless else "explicit",
+    )
+
+
+def selection_score(metrics: dict[str, Any]) -> float:
+    """The validation score a run selects on: ``success_rate`` (original tasks), ``both_succeed_rate``
+    (multi-priority, model_training.md §6) or ``original_success_rate`` (a mixed file without MP items)."""
+    for key in ("success_rate", "both_succeed_rate", "original_success_rate"):
+        if metrics.get(key) is not None:
+            return float(metrics[key])
+    return float("nan")
+
+
+def ordered_completion(goal_dists: Sequence[Sequence[float]], radius: float) -> list[int]:
+    """Step at which each subtask was completed in priority order, -1 where it was not.
+
+    ``goal_dists`` [S][T+1]: distance from p_t to subtask s's nearest goal. Subtask k < S-1 is
+    completed at the first step, no earlier than the previous completion, within ``radius`` of
+    its goals; the last one at T if the agent stops within ``radius`` and its final stretch within
+    ``radius`` began no earlier than the previous completion (the metrics' ``progress`` rule).
+    """
+    hit = np.asarray(goal_dists, dtype=np.float64) <= radius
+    n, length = hit.shape
+    out = [-1] * n
+    t_prev = 0
+    for k in range(n - 1):
+        later = np.flatnonzero(hit[k, t_prev:])
+        if not len(later):
+            return out
+        t_prev += int(later[0])
+        out[k] = t_prev
+    misses = np.flatnonzero(~hit[n - 1])
+    arrival = int(misses[-1] + 1) if len(misses) else 0
+    if hit[n - 1, length - 1] and arrival >= t_prev:
+        out[n - 1] = length - 1
+    return out
