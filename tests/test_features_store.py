@@ -168,3 +168,20 @@ def test_real_tsv_bad_rows_are_located(tmp_path: Path) -> None:
 def test_no_features_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no image features"):
         open_feature_store(DataRoot(tmp_path))
+
+
+def test_synthetic_manifest_problems_are_located(tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "w"
+    shutil.copytree(small_world(), copy)
+    manifest = copy / "img_features" / "synthetic" / "manifest.json"
+    data = json.loads(manifest.read_text())
+    del data["noise_bank"]
+    manifest.write_text(json.dumps(data))
+    with pytest.raises(DataError) as err:
+        open_feature_store(DataRoot(copy))
+    assert err.value.field == "noise_bank" and err.value.path == str(manifest)
+    manifest.write_text("{")
+    with pytest.raises(DataError, match="invalid JSON"):
+        open_feature_store(DataRoot(copy))

@@ -39,6 +39,9 @@ MANIFEST = "manifest.json"
 SYNTHETIC_FORMAT = "vnla-synthetic-view-contents"
 SYNTHETIC_ARRAYS = ("view_indptr", "view_labels", "view_weights", "view_room", "view_noise")
 TSV_FIELDS = ("scanId", "viewpointId", "image_w", "image_h", "vfov", "features")
+MANIFEST_KEYS = ("default_dim", "projection_seed", "num_labels", "num_rooms", "noise_bank", "room_scale",
+                 "noise_scale", "scans")
+Scans = Sequence[str] | np.ndarray
 
 
 class FeatureStore(abc.ABC):
@@ -153,6 +156,9 @@ class SyntheticFeatureStore(FeatureStore):
             raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
         if self.manifest.get("format") != SYNTHETIC_FORMAT:
             raise DataError(f"not a synthetic feature store (format must be {SYNTHETIC_FORMAT})", path=path, field="format")
+        for key in MANIFEST_KEYS:
+            if key not in self.manifest:
+                raise DataError("missing key", path=path, field=key)
         self.dim = int(dim if dim is not None else self.manifest["default_dim"])
         if self.dim < 1:
             raise DataError(f"feature dim must be positive, got {self.dim}", field="dim")
@@ -175,7 +181,7 @@ class SyntheticFeatureStore(FeatureStore):
         self.room_scale = float(self.manifest["room_scale"])
         self.noise_scale = float(self.manifest["noise_scale"])
 
-    def _rows(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+    def _rows(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         uniq, inverse, vp, view = _batch(scans, viewpoint_ix, view_index)
         return _viewpoint_rows(uniq, inverse, vp, self.rows, "the synthetic feature store") + view
 
@@ -193,12 +199,12 @@ class SyntheticFeatureStore(FeatureStore):
     def _dense_labels(self, rows: np.ndarray) -> np.ndarray:
         return self._sparse_labels(rows).toarray()
 
-    def view_contents(self, scans, viewpoint_ix, view_index) -> tuple[np.ndarray, np.ndarray]:
+    def view_contents(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(``[B, 289]`` object weights, ``[B]`` room-letter index) of each view, before projection."""
         rows = self._rows(scans, viewpoint_ix, view_index)
         return self._dense_labels(rows), np.asarray(self.room[rows], dtype=np.int64)
 
-    def features(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+    def features(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         rows = self._rows(scans, viewpoint_ix, view_index)
         out = np.asarray(self._sparse_labels(rows) @ self.label_proj, dtype=np.float32)
         room = self.room_proj[np.asarray(self.room[rows], dtype=np.int64)]
@@ -210,7 +216,7 @@ class SyntheticFeatureStore(FeatureStore):
         out += noise
         return out
 
-    def labels_in_view(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+    def labels_in_view(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         return self._dense_labels(self._rows(scans, viewpoint_ix, view_index)) > 0
 
 
@@ -288,13 +294,13 @@ class RealFeatureStore(FeatureStore):
             self.rows[scan] = np.array([self.key_row.get(f"{scan}_{vp}", -1) for vp in ids], dtype=np.int64)
         return self.rows[scan]
 
-    def features(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+    def features(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         uniq, inverse, vp, view = _batch(scans, viewpoint_ix, view_index)
         table = {name: self._table(str(name)) for name in uniq}
         rows = _viewpoint_rows(uniq, inverse, vp, table, REAL_TSV) + view
         return np.asarray(self.matrix[rows], dtype=np.float32)
 
-    def labels_in_view(self, scans, viewpoint_ix, view_index) -> np.ndarray:
+    def labels_in_view(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         raise DataError("labels_in_view needs a synthetic feature store; real ResNet features carry no object labels")
 
 
