@@ -31,7 +31,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 import pandas as pd
@@ -95,6 +95,8 @@ class HouseJob:
 
 @dataclass
 class HouseResult:
+    """One house's tasks of one kind."""
+
     scan: str
     kind: str
     items: dict[str, list[dict]]  # split -> tasks without path_id
@@ -197,7 +199,8 @@ class _SplitFiller:
     def remaining(self) -> int:
         return sum(self.quotas[s] - len(self.items[s]) for s in self.order)
 
-    def offer(self, pairs: set[tuple[int, int]], make_item) -> None:
+    def offer(self, pairs: set[tuple[int, int]], make_item: Callable[[], dict]) -> None:
+        """Put the candidate in the first split with room whose pairs it may share; else drop it."""
         for split in self.order:
             if len(self.items[split]) >= self.quotas[split]:
                 continue
