@@ -16,6 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from vnla_tools.io.connectivity import NavGraph, load_graphs
+from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.house import read_house
+from vnla_tools.io.labels import object_index_by_category_mapping
 from vnla_tools.world.make import make_world
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,6 +44,18 @@ def figures(graphs: dict[str, NavGraph]) -> dict[str, float]:
     }
 
 
+def labels_present(root: Path) -> int:
+    """How many of the 289 accepted labels have at least one object in the world's houses."""
+    index = object_index_by_category_mapping()
+    seen: set[int] = set()
+    data = DataRoot(Path(root))
+    for scan in data.scans():
+        house = read_house(data.house_file(scan))
+        mapping = house.categories["category_mapping_index"].to_numpy()
+        seen.update(index[int(c)] for c in mapping[house.objects["category"].to_numpy()] if int(c) in index)
+    return len(seen)
+
+
 def connected(graph: NavGraph) -> bool:
     inc = np.flatnonzero(graph.included)
     return bool(np.isfinite(graph.distances[np.ix_(inc, inc)]).all())
@@ -63,11 +78,13 @@ def main() -> int:
         synthetic = load_graphs(root)
         ours, theirs = figures(synthetic), figures(real)
         all_connected = all(connected(g) for g in synthetic.values())
+        present = labels_present(root)
     print(f"{'figure':32s} {'real':>10s} {'synthetic':>10s} {'ratio':>7s}")
     for key in theirs:
         ratio = ours[key] / theirs[key] if theirs[key] else float("nan")
         print(f"{key:32s} {theirs[key]:10.3f} {ours[key]:10.3f} {ratio:7.3f}")
     print(f"every synthetic graph connected: {all_connected}")
+    print(f"accepted object labels present in the synthetic houses: {present}/289")
     checked = ("viewpoints per house, median", "mean degree", "edge length median (m)")
     ok = all_connected and all(LOW <= ours[k] / theirs[k] <= HIGH for k in checked)
     print(f"targets ({', '.join(checked)} within {LOW}..{HIGH}): {'met' if ok else 'MISSED'}")
