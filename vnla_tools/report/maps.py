@@ -155,7 +155,7 @@ def plot_episode_map(
         if agent[0] in on:
             ax.scatter(*xy[agent[0]], marker="^", s=170, c="white", edgecolors="black", linewidths=1.6, zorder=7)
         if agent[-1] in on:
-            ax.scatter(*xy[agent[-1]], marker="X", s=170, c="black", zorder=7)
+            ax.scatter(*xy[agent[-1]], marker="X", s=110, c="black", zorder=7)
         height = graph.positions[here, 2].mean() if here.size else float("nan")
         ax.set_title(f"level {level} (z ≈ {height:.1f} m, {here.size} viewpoints)", fontsize=10)
         ax.set_aspect("equal", adjustable="datalim")

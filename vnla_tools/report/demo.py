@@ -1,0 +1,110 @@
+"""``vnla demo``: the whole pipeline on a fresh synthetic world, one progress line per stage.
+
+make-world -> gen-tasks -> build-com (COM, COM-RO, COM-WS) -> gen-mp (explicit, implicit, NoRoom)
+-> train (baseline) -> evaluate (model, teacher and random-walk on test seen / unseen) -> report.
+Everything goes under ``out``: ``data/`` (the world and its datasets), ``runs/`` and ``reports/``.
+``quick`` shrinks every stage (fewer houses, tasks and iterations) to fit a few minutes on two cores.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from vnla_tools.errors import DataError
+from vnla_tools.io.dataroot import DataRoot
+
+
+@dataclass(frozen=True)
+class DemoSize:
+    """How big each stage is."""
+
+    houses: int
+    task_scale: float
+    mp_eval_size: int
+    mp_cap: int
+    train_iters: int
+    batch_size: int
+    eval_seeds: int
+    val_max_tasks: int
+
+
+QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=60, mp_cap=200, train_iters=30, batch_size=32,
+                 eval_seeds=2, val_max_tasks=60)
+FULL = DemoSize(houses=24, task_scale=0.1, mp_eval_size=200, mp_cap=600, train_iters=300, batch_size=64,
+                eval_seeds=5, val_max_tasks=200)
+FEATURE_DIM = 64  # the cpu_default config's img_feature_size
+COM_VARIANTS = ("com", "ro", "ws")
+MP_TYPES = ("explicit", "implicit", "noroom")
+EVAL_SPLITS = ("test_seen", "test_unseen")
+
+
+@dataclass
+class DemoResult:
+    """Where the demo put things and how long each stage took (seconds)."""
+
+    out: Path
+    data: Path
+    runs: Path
+    report_index: Path
+    stage_seconds: dict[str, float]
+
+
+def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0) -> DemoResult:
+    """Run every stage into ``out`` (which must not already hold a demo's ``data/``)."""
+    from vnla_tools.agent.config import load_config
+    from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
+    from vnla_tools.agent.trainer import train
+    from vnla_tools.com import build_com_files
+    from vnla_tools.report.build import build_report
+    from vnla_tools.tasks.multipriority import MpOptions, generate_mp
+    from vnla_tools.tasks.original import generate_original_tasks, parse_sizes
+    from vnla_tools.world.make import make_world
+
+    size = QUICK if quick else FULL
+    out = Path(out)
+    data, runs = out / "data", out / "runs"
+    if data.exists() and any(data.iterdir()):
+        raise DataError("demo folder already holds a data root; choose an empty --out", path=data)
+    timings: dict[str, float] = {}
+    stages: list[tuple[str, Callable[[], Any]]] = []
+    root = DataRoot(data)
+
+    stages.append((f"make-world ({size.houses} houses)",
+                   lambda: make_world(data, houses=size.houses, seed=seed, feature_dim=FEATURE_DIM)))
+    stages.append((f"gen-tasks (asknav, noroom; scale {size.task_scale})",
+                   lambda: generate_original_tasks(root, seed=seed, tasks_per_house=parse_sizes(None, size.task_scale),
+                                                   workers=1, progress=False)))
+    for variant in COM_VARIANTS:
+        stages.append((f"build-com {variant}", lambda v=variant: build_com_files(root, variant=v)))
+    for mp_type in MP_TYPES:
+        options = MpOptions(task_type=mp_type, seed=seed, cap=size.mp_cap, eval_size=size.mp_eval_size)
+        stages.append((f"gen-mp {mp_type}", lambda o=options: generate_mp(root, o, progress=False)))
+
+    config = load_config("cpu_default", {"n_iters": size.train_iters, "batch_size": size.batch_size,
+                                         "log_every": size.train_iters, "save_every": size.train_iters,
+                                         "val_max_tasks": size.val_max_tasks, "seed": seed + 1})
+    run_dir = runs / "baseline"
+    stages.append((f"train baseline ({size.train_iters} iterations, batch {size.batch_size})",
+                   lambda: train(config, root, run_dir, progress=False)))
+    seeds = DEFAULT_SEEDS[: size.eval_seeds]
+    for split in EVAL_SPLITS:
+        stages.append((f"evaluate baseline on {split} ({len(seeds)} seeds)",
+                       lambda s=split: evaluate(root, config, split=s, seeds=seeds, run_dir=run_dir, progress=False)))
+        for policy in ("teacher", "random-walk"):
+            stages.append((f"evaluate {policy} on {split}",
+                           lambda s=split, p=policy: evaluate(root, config, split=s, seeds=seeds[:1], policy=p,
+                                                              run_dir=None, out_dir=runs / p / "eval" / s,
+                                                              progress=False)))
+    report_out = out / "reports"
+    stages.append(("report", lambda: build_report([runs], report_out, data=data)))
+
+    for k, (name, work) in enumerate(stages, start=1):
+        started = time.perf_counter()
+        echo(f"demo [{k}/{len(stages)}] {name} ...")
+        work()
+        timings[name] = time.perf_counter() - started
+        echo(f"demo [{k}/{len(stages)}] {name}: done in {timings[name]:.1f} s")
+    return DemoResult(out, data, runs, report_out / "index.md", timings)
