@@ -69,7 +69,7 @@ def dumps_tasks(items: list[Any]) -> str:
 
 
 ID_KEY = "instr_id"
-_ID_LINE = "\n" + INDENT * 2 + f'"{ID_KEY}": ' + "{},\n"
+_ID_LINE = "\n" + INDENT * 2 + f'"{ID_KEY}": ' + "{}"  # then "," or the closing line: 0 is one digit
 
 
 def item_text(encoder: TaskEncoder, task: dict) -> str:
