@@ -259,7 +259,7 @@ def check_features(root: DataRoot) -> list[Problem]:
 
 
 CHECKERS: list[Checker] = [check_connectivity, check_splits, check_houses, check_task_files, check_features]
-EXTRA_CHECKERS: list[str] = []  # "package.module:function" entries, imported when validation runs
+EXTRA_CHECKERS: list[str] = ["vnla_tools.tasks.mp_filters:check_mp_tasks"]  # "package.module:function" entries, imported when validation runs
 
 
 def all_checkers() -> list[Checker]:
