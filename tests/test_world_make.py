@@ -203,3 +203,15 @@ def test_resolve_data_root_falls_back_to_default_world(tmp_path: Path, monkeypat
     root = resolve_data_root(None, announce=False)
     assert root.path == default.default_world_path(tmp_path / "cache")
     assert len(load_graphs(root)) == 2
+
+
+def test_default_world_comes_with_original_tasks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`vnla gen-mp` / `vnla train` need the original task files; the default world ships them."""
+    from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
+    from vnla_tools.world import default
+
+    monkeypatch.setattr(default, "DEFAULT_HOUSES", 6)
+    root = DataRoot(default.ensure_default_world(tmp_path, announce=False))
+    for kind in ("asknav", "noroom"):
+        for split in TASK_SPLITS:
+            assert root.task_file(kind, split).exists(), (kind, split)

@@ -10,10 +10,12 @@ import time
 from pathlib import Path
 
 from vnla_tools import __version__
+from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.tasks.original import generate_original_tasks
 from vnla_tools.world.make import make_world
 from vnla_tools.world.priors import PRIORS_FILE
 
-DEFAULT_WORLD_VERSION = "1"  # bump when the generator changes what it writes
+DEFAULT_WORLD_VERSION = "2"  # bump when the generator changes what it writes
 DEFAULT_HOUSES = 36  # 25 train / 4 val / 7 test scans
 DEFAULT_SEED = 0
 DEFAULT_FEATURE_DIM = 2048
@@ -26,7 +28,11 @@ def default_world_path(cache_dir: Path) -> Path:
 
 
 def ensure_default_world(cache_dir: Path, announce: bool = True) -> Path:
-    """The default world's data root, generating it first (into a temp folder renamed into place) if absent."""
+    """The default world's data root, generating it first (into a temp folder renamed into place) if absent.
+
+    The world comes with its original AskNav and NoRoom task files (``vnla gen-tasks`` defaults), so
+    every later stage (gen-mp, train, evaluate) runs on it with no further step.
+    """
     target = default_world_path(cache_dir)
     if (target / "world_manifest.json").exists():
         return target
@@ -35,6 +41,7 @@ def ensure_default_world(cache_dir: Path, announce: bool = True) -> Path:
     start = time.perf_counter()
     staging = target.with_name(f"{target.name}.{os.getpid()}.partial")
     make_world(staging, houses=DEFAULT_HOUSES, seed=DEFAULT_SEED, feature_dim=DEFAULT_FEATURE_DIM, overwrite=True)
+    generate_original_tasks(DataRoot(staging), seed=DEFAULT_SEED, progress=False)
     try:
         os.replace(staging, target)
     except OSError:
