@@ -34,6 +34,7 @@ def built(tmp_path_factory):
     write_run(runs, "baseline", graph, rooms, "asknav", data, n=8, skill=0.6)
     write_run(runs, "with_com", graph, rooms, "asknav", data, n=8, skill=0.7,
               config_extra={"com": {"path": "com/tiny"}, "label": "With COM"})
+    (runs / "with_com" / "metrics.csv").write_text("iteration,val_seen_success,val_unseen_success\n10,0.1,0.05\n20,0.2,0.1\n")
     write_run(runs, "explicit", graph, rooms, "explicit", data, n=8)
     write_run(runs, "implicit", graph, rooms, "implicit", data, n=8)
     out = base / "reports"
@@ -54,6 +55,8 @@ def test_report_writes_every_part(built) -> None:
         assert (out / "metrics" / run / "test_seen.json").is_file()
         assert len(list((out / "maps" / run).glob("*.png"))) == 2  # one success, one failure
     assert (out / "figures" / "with_com_com.png").is_file()
+    assert (out / "figures" / "with_com_training.png").is_file()
+    assert not (out / "figures" / "baseline_training.png").exists()
     assert not (out / "figures" / "baseline_com.png").exists()
     for png in out.rglob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -30,6 +30,7 @@ from vnla_tools.metrics import (
     per_episode,
     summarize_seeds,
 )
+from vnla_tools.report.curves import curves_from_intermediate, curves_from_metrics_csv, plot_training_curves
 from vnla_tools.report.discover import Run, discover_runs, run_episodes, split_by_policy
 from vnla_tools.report.figures import plot_help_histogram, plot_reason_breakdown
 from vnla_tools.report.maps import plot_episode_map, sample_episodes, viewpoint_rooms
@@ -49,6 +50,7 @@ from vnla_tools.report.tables import (
 MANIFEST = "report.json"
 DATA_KEYS = ("data_root", "data", "data_dir")
 COM_KEYS = ("path", "file", "prefix", "com", "matrix")
+CURVE_FILES = ("metrics.csv", "intermediate_scores.txt")  # toolkit trainer, original VNLA
 
 
 @dataclass
@@ -178,7 +180,18 @@ def _report_run(
         else:
             notes.append(f"{phase}: no asking reasons recorded")
 
-    com = _com_source(run, root) if run.policy is None or run.policy.startswith("model") else None
+    trained = run.policy is None or run.policy.startswith("model")
+    curve_file = next((run.path / n for n in CURVE_FILES if (run.path / n).is_file()), None)
+    if trained and curve_file is not None:
+        reader = curves_from_metrics_csv if curve_file.suffix == ".csv" else curves_from_intermediate
+        x_label, curves, x = reader(curve_file)
+        if curves and x:
+            path = out / "figures" / f"{run.slug}_training.png"
+            plot_training_curves(curves, x, x_label, path, f"Validation during training: {run.label}")
+            report.figures.append((f"Training curves, {run.label} ({curve_file.name})", path))
+            written.append(path)
+
+    com = _com_source(run, root) if trained else None
     if com is not None:
         path = out / "figures" / f"{run.slug}_com.png"
         prefix = com.with_suffix("") if com.suffix == ".pt" else com
@@ -191,7 +204,7 @@ def _report_run(
                 plot_com_heatmap(matrix.numpy(), labels, tmp, title=f"COM used by {run.label} ({com.name})")
         report.figures.append((f"COM heatmap ({com.name})", path))
         written.append(path)
-    elif run.config.get("com") and (run.policy is None or run.policy.startswith("model")):
+    elif run.config.get("com") and trained:
         notes.append("the config names a COM but its file was not found: no heatmap")
 
     if graphs is not None and maps_per_outcome > 0:
