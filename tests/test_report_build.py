@@ -34,6 +34,7 @@ def built(tmp_path_factory):
     write_run(runs, "baseline", graph, rooms, "asknav", data, n=8, skill=0.6)
     write_run(runs, "with_com", graph, rooms, "asknav", data, n=8, skill=0.7,
               config_extra={"com": {"path": "com/tiny"}, "label": "With COM"})
+    write_run(runs, "with_ro", graph, rooms, "asknav", data, n=3, seeds=(1,), config_extra={"com": "ro"})
     (runs / "with_com" / "metrics.csv").write_text("iteration,val_seen_success,val_unseen_success\n10,0.1,0.05\n20,0.2,0.1\n")
     write_run(runs, "explicit", graph, rooms, "explicit", data, n=8)
     write_run(runs, "implicit", graph, rooms, "implicit", data, n=8)
@@ -44,12 +45,12 @@ def built(tmp_path_factory):
 
 def test_report_writes_every_part(built) -> None:
     _, _, out, result = built
-    assert result.runs == ["baseline", "explicit", "implicit", "with_com"]
+    assert result.runs == ["baseline", "explicit", "implicit", "with_com", "with_ro"]
     assert result.tables == ["asknav_test", "explicit_explicit_test", "implicit_implicit_test"]
     for name in result.tables:
         for suffix in (".md", ".tex", ".csv"):
             assert (out / "tables" / f"{name}{suffix}").is_file()
-    for run in result.runs:
+    for run in result.runs[:4]:
         assert (out / "figures" / f"{run}_test_help.png").is_file()
         assert (out / "figures" / f"{run}_test_reasons.png").is_file()
         assert (out / "metrics" / run / "test_seen.json").is_file()
@@ -58,6 +59,8 @@ def test_report_writes_every_part(built) -> None:
     assert (out / "figures" / "with_com_training.png").is_file()
     assert not (out / "figures" / "baseline_training.png").exists()
     assert not (out / "figures" / "baseline_com.png").exists()
+    assert not (out / "figures" / "with_ro_com.png").exists()  # its matrix <data>/com/ro_pmi was never built
+    assert any("with_ro" in n and "COM" in n for n in result.notes)
     for png in out.rglob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     manifest = json.loads((out / "report.json").read_text())
@@ -82,7 +85,7 @@ def test_original_table_layout_and_values(built) -> None:
     assert header.startswith("| Model | Success Rate (%) | Oracle Success Rate (%) | Room Success Rate (%) |")
     blocks = [i for i, line in enumerate(md) if line.startswith("| **")]
     assert [md[i].split("|")[1].strip() for i in blocks] == ["**Seen**", "**Unseen**"]
-    assert [line.split("|")[1].strip() for line in md[blocks[0] + 1 : blocks[1]]] == ["baseline", "With COM"]
+    assert [line.split("|")[1].strip() for line in md[blocks[0] + 1 : blocks[1]]] == ["baseline", "With COM", "with_ro"]
     episodes = run_episodes(discover_runs([runs / "baseline"])[0])
     expected = summarize_seeds(episodes[episodes["split"] == "test_unseen"])
     rows = list(csv.DictReader((out / "tables" / "asknav_test.csv").open()))

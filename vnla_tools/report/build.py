@@ -49,7 +49,6 @@ from vnla_tools.report.tables import (
 
 MANIFEST = "report.json"
 DATA_KEYS = ("data_root", "data", "data_dir")
-COM_KEYS = ("path", "file", "prefix", "com", "matrix")
 CURVE_FILES = ("metrics.csv", "intermediate_scores.txt")  # toolkit trainer, original VNLA
 
 
@@ -106,23 +105,17 @@ def _scoring(run: Run, radius: float | None, comparison: str | None) -> tuple[fl
 
 
 def _com_source(run: Run, root: DataRoot | None) -> Path | None:
-    setting = run.config.get("com")
-    if not setting:
+    """The COM file the run's model used (``com`` config value, read by the COM module's parser)."""
+    from vnla_tools.agent.com_module import com_settings
+
+    settings = com_settings(run.config.get("com"))
+    if settings is None or (settings.path is None and root is None):
         return None
-    if isinstance(setting, str):
-        values = [setting]
-    else:
-        values = [setting.get(k) for k in COM_KEYS] if isinstance(setting, dict) else []
-    bases = [Path("."), run.path] + ([root.path, root.com_dir] if root is not None else [])
-    for value in values:
-        if not isinstance(value, str) or not value:
-            continue
-        for base in bases:
-            candidate = base / value
-            if candidate.suffix == ".pt" and candidate.is_file():
-                return candidate
-            if Path(str(candidate) + ".pt").is_file():
-                return candidate
+    source = settings.source(root)
+    candidates = [source] if settings.path is None or source.is_absolute() else [source, run.path / settings.path]
+    for candidate in candidates:
+        if (candidate.suffix == ".pt" and candidate.is_file()) or Path(str(candidate) + ".pt").is_file():
+            return candidate
     return None
 
 
