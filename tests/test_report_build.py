@@ -207,3 +207,28 @@ def test_policies_of_one_run_become_separate_rows(tmp_path) -> None:
     md = (tmp_path / "out" / "tables" / "asknav_test.md").read_text()
     assert "| base (model) |" in md and "| base (teacher) |" in md
     assert len(list((tmp_path / "out" / "maps" / "base_teacher").glob("*.png"))) >= 1  # graphs via manifest.json
+
+
+def test_run_evaluated_on_two_task_families_gives_two_tables(tmp_path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from test_report_support import random_rows
+    from vnla_tools.episodes import EPISODE_SCHEMA
+
+    data = tmp_path / "data"
+    graph = write_data_root(data)
+    rooms = rooms_of(graph, data)
+    run = write_run(tmp_path / "runs", "mp", graph, rooms, "explicit", data, seeds=(1,), n=4)
+    rows = random_rows(graph, rooms, "noroom_mp", "test_seen", 1, 4, 0.9)
+    rows += random_rows(graph, rooms, "asknav", "test_seen", 1, 2, 0.9)  # transformed originals in an MP file
+    folder = run / "eval" / "noroom_test_seen"
+    folder.mkdir()
+    pq.write_table(pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA), folder / "episodes.parquet")
+    result = build_report([tmp_path / "runs"], tmp_path / "out", maps_per_outcome=0)
+    assert result.runs == ["mp [explicit]", "mp [noroom_mp]"]
+    assert result.tables == ["mp_explicit_explicit_test", "mp_noroom_mp_noroom_mp_test"]
+    saved = json.loads((tmp_path / "out" / "metrics" / "mp_noroom_mp" / "test_seen.json").read_text())
+    assert saved["task_type"] == "noroom_mp" and saved["mean"]["original_num"] == 2
+    md = (tmp_path / "out" / "tables" / "mp_noroom_mp_noroom_mp_test.md").read_text()
+    assert "Room Success" not in md and "| Metric | Test Seen |" in md

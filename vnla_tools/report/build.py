@@ -31,7 +31,7 @@ from vnla_tools.metrics import (
     summarize_seeds,
 )
 from vnla_tools.report.curves import curves_from_intermediate, curves_from_metrics_csv, plot_training_curves
-from vnla_tools.report.discover import Run, discover_runs, run_episodes, split_by_policy
+from vnla_tools.report.discover import Run, discover_runs, run_groups
 from vnla_tools.report.figures import plot_help_histogram, plot_reason_breakdown
 from vnla_tools.report.maps import plot_episode_map, sample_episodes, viewpoint_rooms
 from vnla_tools.report.tables import (
@@ -329,7 +329,7 @@ def build_report(
     for folder in found:
         if progress is not None:
             progress(f"report: {folder.name}")
-        for run, episodes in split_by_policy(folder, run_episodes(folder)):
+        for run, episodes in run_groups(folder):
             reports.append(_report_run(run, episodes, out, None if data is None else Path(data), radius,
                                        comparison, maps_per_outcome, map_seed, written))
     tables = _tables(reports)

@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from vnla_tools.errors import DataError
+from vnla_tools.metrics import ORIGINAL_TYPES
 
 EPISODES_FILE = "episodes.parquet"
 CONFIG_FILE = "config.json"
@@ -35,7 +36,8 @@ class Run:
     path: Path
     config: dict[str, Any]
     episode_files: list[Path] = field(default_factory=list)
-    policy: str | None = None  # set when the run's evaluations hold several policies (one Run each)
+    policy: str | None = None  # the evaluated policy, set when the run was split into groups
+    tag: str | None = None  # what tells this group apart from the run's others (policy and/or task type)
 
     @property
     def slug(self) -> str:
@@ -44,14 +46,12 @@ class Run:
 
     @property
     def label(self) -> str:
-        """Row label in tables: the config's ``label`` when given, else the run name (+ policy)."""
-        base = self.name if self.policy is None else self.name.rsplit(" [", 1)[0]
-        for key in ("label",):
-            value = self.config.get(key)
-            if isinstance(value, str) and value:
-                base = value
-                break
-        return base if self.policy is None else f"{base} ({self.policy})"
+        """Row label in tables: the config's ``label`` when given, else the run name (+ group tag)."""
+        base = self.name if self.tag is None else self.name.rsplit(" [", 1)[0]
+        value = self.config.get("label")
+        if isinstance(value, str) and value:
+            base = value
+        return base if self.tag is None else f"{base} ({self.tag})"
 
     def manifest(self) -> dict[str, Any]:
         """The run's ``manifest.json`` (written by ``vnla train``), ``{}`` when absent."""
@@ -126,24 +126,49 @@ def read_episodes(path: str | Path) -> pd.DataFrame:
         raise DataError(f"cannot read episode table ({exc})", path=path) from None
 
 
-def run_episodes(run: Run) -> pd.DataFrame:
-    """All episodes of a run, in file order; a file without a ``split`` column is a DataError."""
+def _file_frames(run: Run) -> list[pd.DataFrame]:
     frames = []
     for path in run.episode_files:
         frame = read_episodes(path)
-        if "split" not in frame.columns:
-            raise DataError("episode table has no split column", path=path, field="split")
+        for column in ("split", "policy", "task_type"):
+            if column not in frame.columns:
+                raise DataError(f"episode table has no {column} column", path=path, field=column)
         frames.append(frame)
+    return frames
+
+
+def run_episodes(run: Run) -> pd.DataFrame:
+    """All episodes of a run, in file order; a file without split/policy/task_type is a DataError."""
+    frames = _file_frames(run)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def split_by_policy(run: Run, episodes: pd.DataFrame) -> list[tuple[Run, pd.DataFrame]]:
-    """One (run, episodes) pair per evaluated policy: a run evaluated with the model and, say, the
-    teacher or a random walk becomes one table row per policy (``name [policy]``)."""
-    if "policy" not in episodes.columns or episodes["policy"].nunique() <= 1:
-        return [(run, episodes)]
-    parts = []
-    for policy in sorted(episodes["policy"].astype(str).unique()):
-        sub = Run(f"{run.name} [{policy}]", run.path, run.config, list(run.episode_files), policy)
-        parts.append((sub, episodes[episodes["policy"] == policy].reset_index(drop=True)))
-    return parts
+def _family(frame: pd.DataFrame) -> str:
+    """A file's task family: its multi-priority type(s), else its original type(s). Original items
+    inside an MP file (transformed originals) stay with the MP items (metrics.md "Mixed files")."""
+    types = set(frame["task_type"].astype(str))
+    mp = sorted(types - set(ORIGINAL_TYPES))
+    return ",".join(mp or sorted(types))
+
+
+def run_groups(run: Run) -> list[tuple[Run, pd.DataFrame]]:
+    """A run's episodes as one (run, episodes) pair per evaluated policy and task family.
+
+    A run evaluated with the model and, say, the teacher, or on its own tasks and on NoRoom MP
+    tasks, becomes one group each, named ``name [policy family]`` (only the parts that differ).
+    """
+    keyed: dict[tuple[str, str], list[pd.DataFrame]] = {}
+    for frame in _file_frames(run):
+        family = _family(frame)
+        for policy in sorted(frame["policy"].astype(str).unique()):
+            keyed.setdefault((policy, family), []).append(frame[frame["policy"] == policy])
+    if len(keyed) <= 1:
+        return [(run, pd.concat(next(iter(keyed.values())), ignore_index=True) if keyed else pd.DataFrame())]
+    policies = {p for p, _ in keyed}
+    families = {f for _, f in keyed}
+    groups = []
+    for (policy, family), parts in sorted(keyed.items()):
+        tag = " ".join(([policy] if len(policies) > 1 else []) + ([family] if len(families) > 1 else []))
+        sub = Run(f"{run.name} [{tag}]", run.path, run.config, list(run.episode_files), policy, tag)
+        groups.append((sub, pd.concat(parts, ignore_index=True)))
+    return groups
