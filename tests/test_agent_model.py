@@ -113,3 +113,24 @@ def test_vocab_encoding_reverses_and_pads():
     assert merged.tokens[-2:] == ["go", "forward"] and len(merged) == len(vocab) + 2
     with pytest.raises(DataError):
         Vocab(["a", "b", "c"])
+
+
+def test_config_chain_overrides_and_errors(tmp_path):
+    cpu = load_config("cpu_default")
+    assert cpu["name"] == "cpu_default" and cpu["advisor"] == "verbal_hard" and cpu["hidden_size"] == 64
+    hard = load_config("verbal_hard", {"n_iters": 7, "seed": None})
+    assert hard["n_iters"] == 7 and hard["seed"] == 1 and hard["max_ask_budget"] == 20
+    assert load_config("verbal_easy")["advisor"] == "verbal_easy"
+    assert load_config("noroom")["task_kind"] == "noroom" and load_config("noroom")["log_every"] == 800
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"base": "verbal_hard", "hiden_size": 3}')
+    with pytest.raises(DataError, match="hiden_size"):
+        load_config(bad)
+    bad.write_text('{"advisor": "verbal_medium"}')
+    with pytest.raises(DataError, match="advisor"):
+        load_config(bad)
+    bad.write_text('{"nav_classes": [0, 1, 2, 3, 4, 5, 6, 8]}')
+    with pytest.raises(DataError, match="nav_classes"):
+        load_config(bad)
+    with pytest.raises(DataError, match="unknown config"):
+        load_config("no_such_config")

@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from vnla_tools.agent.config import validate_config
+from vnla_tools.agent.config import DEFAULTS, validate_config
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.data import AgentData
@@ -251,6 +251,6 @@ def run_config(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / "config.json"
     if not path.exists():
         raise DataError("not a run folder (no config.json)", path=run_dir)
-    config = json.loads(path.read_text())
+    config = {**DEFAULTS, **json.loads(path.read_text())}  # keys added since the run default to the spec
     validate_config(config, path)
     return config
