@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from vnla_tools.agent.multipriority import MP_TOKENS, mp_task_file
+from vnla_tools.agent.multipriority import MP_TOKENS, file_task_kind, mp_task_file
 from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, load_tasks, train_time_budget
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.errors import DataError
@@ -77,7 +77,8 @@ class AgentData:
 
     def tasks(self, split: str) -> list[AgentTask]:
         if split not in self._tasks:
-            self._tasks[split] = load_tasks(self.task_file(split), self.kind)
+            path = self.task_file(split)
+            self._tasks[split] = load_tasks(path, file_task_kind(path, self.kind))
             if not self._tasks[split]:
                 raise DataError("task file holds no tasks", path=self.task_file(split))
         return self._tasks[split]

@@ -62,17 +62,23 @@ def subtask_goal_sets(item: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
     return (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
 
 
-def n_subtask_task(item: dict[str, Any]) -> Any:
+def file_task_kind(path: str | Path, default: str) -> str:
+    """Task kind of a task file: ``noroom`` for a ``noroom_<split>.json`` file (original or NoRoom-MP,
+    whatever the config's ``task_kind``, so an AskNav-trained model can be evaluated on it), else ``default``."""
+    return "noroom" if Path(path).name.startswith("noroom_") else default
+
+
+def n_subtask_task(item: dict[str, Any], kind: str = "asknav") -> Any:
     """An :class:`~vnla_tools.agent.tasks.AgentTask` from an N-subtask item (``*_per_subtask`` keys).
 
-    Task type ``explicit`` (``noroom_mp`` when the room names are empty); time-budget key =
+    Task type ``explicit`` (``noroom_mp`` for kind ``noroom`` or empty room names); time-budget key =
     (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
     oracles.md §5's MP keys extended to N.
     """
     from vnla_tools.agent.tasks import AgentTask
 
     rooms = list(item["end_region_name_per_subtask"])
-    roomless = not all(rooms)
+    roomless = kind == "noroom" or not all(rooms)
     key = (item["start_region_name"], *(item["object_name_per_subtask"] if roomless else rooms))
     return AgentTask(
         instr_id=str(item["instr_id"]),

@@ -43,7 +43,7 @@ def _task_type(item: dict[str, Any], kind: str) -> str:
         return kind
     if "long_path_length" in item:
         return "implicit"
-    return "noroom_mp" if not item.get("first_end_region_name") else "explicit"
+    return "noroom_mp" if kind == "noroom" or not item.get("first_end_region_name") else "explicit"
 
 
 def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> list[AgentTask]:
@@ -51,12 +51,12 @@ def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> l
     out: list[AgentTask] = []
     for item in items:
         if "goal_viewpoints_per_subtask" in item:  # N-subtask multi-priority item (multipriority.py)
-            out.append(n_subtask_task(item))
+            out.append(n_subtask_task(item, kind))
             continue
         lengths = tuple(len(t) for t in item.get("trajectories", []))
         if "first_goal_viewpoints" in item:
             ttype = _task_type(item, kind)
-            if item.get("first_end_region_name"):
+            if ttype != "noroom_mp":
                 key = (item["start_region_name"], item["first_end_region_name"], item["second_end_region_name"])
             else:
                 key = (item["start_region_name"], item["first_object_name"], item["second_object_name"])
