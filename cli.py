@@ -330,8 +330,8 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
         time_budget=time_budget,
     )
     mean = metrics["mean"]
-    shown = ", ".join(f"{k} {mean[k]:.3f}" for k in ("success_rate", "oracle_rate", "room_success_rate", "nav_error",
-                                                     "length", "steps") if mean.get(k) is not None)
+    shown = ", ".join(f"{k} {mean[k]:.3f}" for k in ("success_rate", "task_success_rate", "first_success_rate",
+                                                     "oracle_rate", "room_success_rate", "nav_error", "length", "steps") if mean.get(k) is not None)
     click.echo(f"evaluate: {policy}/{metrics['ask_policy']} on {split}, {n_seeds} seeds: {shown} -> {out_dir}")
 
 
