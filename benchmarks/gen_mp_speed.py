@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import math
 import os
 import sys
@@ -35,7 +36,7 @@ sys.path.insert(0, str(REPO))
 from vnla_tools.io.connectivity import NavGraph  # noqa: E402
 from vnla_tools.io.dataroot import DataRoot  # noqa: E402
 from vnla_tools.tasks.mp_common import REASON_CODE, START_ADJACENT, GOAL_ADJACENT, WINDOW, HouseContext, group_houses  # noqa: E402
-from vnla_tools.tasks.mp_explicit import evaluate  # noqa: E402
+from vnla_tools.tasks.mp_explicit import evaluate, explicit_tasks  # noqa: E402
 from vnla_tools.tasks.multipriority import MpOptions, generate_mp, load_graphs_for, load_source  # noqa: E402
 
 COS40 = math.cos(math.radians(40))
@@ -185,18 +186,34 @@ def main() -> None:
     per_candidate = base_time / total
     estimate = per_candidate * candidates
     estimate_cpu = base_cpu / total * candidates
+    # A straightforward script also writes the file: json.dumps(indent=4, sort_keys=True) per task.
+    house = sample[0][0]
+    built = explicit_tasks(house, _valid(house, 300))
+    t, c = time.perf_counter(), time.process_time()
+    json.dumps(built, indent=4, sort_keys=True)
+    write_wall = (time.perf_counter() - t) / len(built) * tasks
+    write_cpu = (time.process_time() - c) / len(built) * tasks
     print(f"baseline: {total} sampled candidates in {base_time:.1f} s wall ({base_cpu:.1f} s CPU) = "
           f"{per_candidate * 1e3:.1f} ms per candidate; extrapolated to {candidates:,} candidates: "
-          f"{estimate:,.0f} s wall, {estimate_cpu:,.0f} s CPU (not run in full: extrapolated per candidate)")
+          f"{estimate:,.0f} s wall, {estimate_cpu:,.0f} s CPU, plus json.dumps(indent=4) of {tasks:,} tasks "
+          f"{write_wall:,.0f} s wall (sampled on {len(built)} tasks; not run in full: extrapolated)")
     print(f"baseline agrees with the project on {agree}/{total} sampled candidates")
-    print(f"speed-up: {estimate / wall:,.0f}x wall, {estimate_cpu / max(cpu, 1e-9):,.0f}x CPU (target >= 20x; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    print(f"speed-up end to end: {(estimate + write_wall) / wall:,.0f}x wall, {(estimate_cpu + write_cpu) / max(cpu, 1e-9):,.0f}x CPU; "
+          f"candidate checks alone vs the project's whole run: {estimate / wall:,.0f}x wall, {estimate_cpu / max(cpu, 1e-9):,.0f}x CPU "
+          f"(target >= 20x; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     if args.all_splits:
         wall0 = time.perf_counter()
         full = generate_mp(root, MpOptions(task_type="explicit", workers=args.workers), progress=False)
         wall = time.perf_counter() - wall0
         print(f"whole explicit dataset (all splits, {sum(full.counts.values()):,} tasks): {wall:.1f} s wall "
               f"(target < 180 s; machine load average {os.getloadavg()[0]:.1f})")
+
+
+def _valid(house, count: int) -> list[tuple]:
+    """The first ``count`` valid candidates of a house (to build sample tasks)."""
+    from vnla_tools.tasks.mp_explicit import ExplicitParams, explicit_house
+
+    return explicit_house(house, ExplicitParams(cap=count), "bench").records
 
 
 def _window():

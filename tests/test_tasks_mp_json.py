@@ -33,3 +33,12 @@ def test_streamed_task_lists_number_instr_id(items):
     handle = io.StringIO()
     assert write_task_texts(handle, (item_text(encoder, t) for t in items)) == len(items)
     assert handle.getvalue() == dumps_json([{**t, "instr_id": k + 1} for k, t in enumerate(items)])
+
+
+def test_trajectories_built_from_shared_legs_encode_like_lists():
+    from vnla_tools.tasks.mp_json import Trajectory
+
+    a, b = [[0, 1, 0], [1, 0, 0], [0, 0, 0]], [[2, 0, 0], [0, 0, 0]]
+    items = [{"trajectories": [Trajectory([a, b]), Trajectory([b, a])]}, {"trajectories": [Trajectory([b])], "x": [[1.0, 0, 0]]}]
+    assert items[0]["trajectories"][0] == a + b
+    assert dumps_tasks(items) == dumps_json(items) == dumps_json([{"trajectories": [a + b, b + a]}, {"trajectories": [b], "x": [[1.0, 0, 0]]}])

@@ -14,6 +14,7 @@ import numpy as np
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import NavGraph
+from vnla_tools.tasks.mp_json import Trajectory
 from vnla_tools.tasks.mp_legs import INCOMPLETE, HouseLegs, hop_counts
 
 # Filter reasons, in the order the generators test them. Counts are per rejected candidate
@@ -203,14 +204,14 @@ class HouseContext:
         Legs and shortest paths are cached: candidates of one house share most of them.
         """
         path = [self.graph.ids[start]]
-        actions: list[list[int]] = []
+        legs = []
         prev = start
         for goal in goals:
             path.extend(self._path(prev, goal))
             leg, state = self._leg(goal, state)
-            actions.extend(leg)
+            legs.append(leg)
             prev = goal
-        return path, actions
+        return path, Trajectory(legs)
 
     def _path(self, a: int, b: int) -> list[str]:
         """Viewpoint ids of the stored shortest path a -> b without its first node (cached)."""

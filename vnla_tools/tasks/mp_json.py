@@ -15,11 +15,27 @@ from typing import IO, Any, Iterable
 INDENT = "    "
 
 
+class Trajectory(list):
+    """A list of action triples that remembers the cached teacher legs it concatenates.
+
+    It is an ordinary list to every reader; :class:`TaskEncoder` encodes each shared leg once.
+    """
+
+    __slots__ = ("legs",)
+
+    def __init__(self, legs: Iterable[list] = ()) -> None:
+        super().__init__()
+        self.legs = tuple(legs)
+        for leg in self.legs:
+            self.extend(leg)
+
+
 class TaskEncoder:
     """Encodes task lists; caches the text of short integer lists (action triples) per nesting level."""
 
     def __init__(self) -> None:
-        self._cache: dict[int, dict[tuple, str]] = {}
+        self._cache: dict[int, dict[str, str]] = {}
+        self._legs: dict[tuple[int, int], tuple[list, str]] = {}
 
     def dumps(self, items: list[Any]) -> str:
         return self._value(items, 0) + "\n"
@@ -31,10 +47,13 @@ class TaskEncoder:
             inner = "\n" + INDENT * (level + 1)
             parts = [encode_basestring_ascii(k) + ": " + self._value(value[k], level + 1) for k in sorted(value)]
             return "{" + inner + ("," + inner).join(parts) + "\n" + INDENT * level + "}"
-        if type(value) is list:
+        if type(value) is list or type(value) is Trajectory:
             if not value:
                 return "[]"
             inner = "\n" + INDENT * (level + 1)
+            if type(value) is Trajectory and value.legs and all(value.legs) and sum(map(len, value.legs)) == len(value):
+                parts = [self._leg_text(leg, level + 1) for leg in value.legs]
+                return "[" + inner + ("," + inner).join(parts) + "\n" + INDENT * level + "]"
             first = value[0]
             if type(first) is str and all(type(v) is str for v in value):
                 parts = [encode_basestring_ascii(v) for v in value]
@@ -43,20 +62,35 @@ class TaskEncoder:
             else:
                 parts = [self._value(v, level + 1) for v in value]
             return "[" + inner + ("," + inner).join(parts) + "\n" + INDENT * level + "]"
+        kind = type(value)
+        if kind is str:
+            return encode_basestring_ascii(value)
+        if kind is int:
+            return int.__repr__(value)
         return json.dumps(value)
 
+    def _leg_text(self, leg: list, level: int) -> str:
+        """Text of a leg's rows joined at ``level``, cached per leg object (kept alive by the cache)."""
+        key = (id(leg), level)
+        entry = self._legs.get(key)
+        if entry is None or entry[0] is not leg:
+            entry = self._legs[key] = (leg, ("," + "\n" + INDENT * level).join(self._int_rows(leg, level)))
+        return entry[1]
+
     def _int_rows(self, rows: list, level: int) -> list[str]:
-        """Texts of the rows of a list whose rows are (mostly) short lists of ints, cached."""
+        """Texts of the rows of a list whose rows are (mostly) short lists, e.g. action triples.
+
+        Rows of up to 4 entries are cached by ``str(row)``, which tells ``1``, ``1.0`` and ``True``
+        apart (a tuple key would not).
+        """
         cache = self._cache.setdefault(level, {})
         parts = []
-        inner = "\n" + INDENT * (level + 1)
-        close = "\n" + INDENT * level + "]"
         for row in rows:
-            if type(row) is list and 0 < len(row) <= 4 and all(type(x) is int for x in row):
-                key = tuple(row)
+            if type(row) is list and len(row) <= 4:
+                key = str(row)
                 text = cache.get(key)
                 if text is None:
-                    text = cache[key] = "[" + inner + ("," + inner).join(map(str, row)) + close
+                    text = cache[key] = self._value(row, level)
                 parts.append(text)
             else:
                 parts.append(self._value(row, level))
