@@ -289,3 +289,17 @@ def test_leg_tables_equal_the_batched_teacher_on_real_graphs(real_root):
             a1, mid = legs.actions(int(sl1[0]), int(st[k]))
             a2, _ = legs.actions(int(sl2[0]), mid)
             assert a1 + a2 == ref[k][0]
+
+
+def test_window_rule_and_noroom_region_name_default():
+    assert window_for("explicit", 4, None, None) == Window(20, 100, 1)
+    assert window_for("implicit", 2, False, (12, 40)) == Window(12, 40, 1)
+    with pytest.raises(Exception, match="invalid action window"):
+        window_for("explicit", 2, None, (30, 10))
+    g = line_graph(40)
+    raw = [item(g, 1, 0, [5]), item(g, 2, 8, [12])]
+    for r in raw:
+        del r["end_region_name"]
+    house = group_houses(raw, {g.scan: g}, "noroom.json")[0]
+    task = explicit_tasks(house, [(0, 1)])[0]
+    assert task["first_end_region_name"] == "" and task["second_end_region_name"] == ""
