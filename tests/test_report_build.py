@@ -46,7 +46,7 @@ def built(tmp_path_factory):
 def test_report_writes_every_part(built) -> None:
     _, _, out, result = built
     assert result.runs == ["baseline", "explicit", "implicit", "with_com", "with_ro"]
-    assert result.tables == ["asknav_test", "explicit_explicit_test", "implicit_implicit_test"]
+    assert result.tables == ["asknav_test", "mp_explicit_test", "mp_implicit_test"]
     for name in result.tables:
         for suffix in (".md", ".tex", ".csv"):
             assert (out / "tables" / f"{name}{suffix}").is_file()
@@ -100,7 +100,7 @@ def test_original_table_layout_and_values(built) -> None:
 
 def test_mp_tables_have_metric_rows_and_split_columns(built) -> None:
     _, _, out, _ = built
-    explicit = (out / "tables" / "explicit_explicit_test.md").read_text().splitlines()
+    explicit = (out / "tables" / "mp_explicit_test.md").read_text().splitlines()
     assert explicit[2] == "| Metric | Test Seen | Test Unseen |"
     names = [line.split("|")[1].strip() for line in explicit[4:]]
     assert names[:10] == [
@@ -108,7 +108,7 @@ def test_mp_tables_have_metric_rows_and_split_columns(built) -> None:
         "First-succeed-second-fail Rate (%)", "First-fail-second-succeed Rate (%)", "Both-fail Rate (%)",
         "First Room Success Rate (%)", "Second Room Success Rate (%)", "Length (m)", "Steps",
     ]
-    implicit = (out / "tables" / "implicit_implicit_test.md").read_text()
+    implicit = (out / "tables" / "mp_implicit_test.md").read_text()
     assert "| Wrong-order Success Rate (%) |" in implicit and "| Successful Step Savings |" in implicit
 
 
@@ -129,7 +129,7 @@ def test_rebuild_is_deterministic_and_drops_stale_files(built, tmp_path) -> None
         assert (again / rel).read_bytes() == (out / rel).read_bytes(), rel
     build_report([runs / "explicit"], again, maps_per_outcome=0)
     assert not list((again / "maps").rglob("*.png"))
-    assert (again / "tables" / "explicit_explicit_test.md").is_file()
+    assert (again / "tables" / "mp_explicit_test.md").is_file()
 
 
 def test_discovery_is_tolerant(tmp_path) -> None:
@@ -227,8 +227,8 @@ def test_run_evaluated_on_two_task_families_gives_two_tables(tmp_path) -> None:
     pq.write_table(pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA), folder / "episodes.parquet")
     result = build_report([tmp_path / "runs"], tmp_path / "out", maps_per_outcome=0)
     assert result.runs == ["mp [explicit]", "mp [noroom_mp]"]
-    assert result.tables == ["mp_explicit_explicit_test", "mp_noroom_mp_noroom_mp_test"]
+    assert result.tables == ["mp_mp_explicit_test", "mp_mp_noroom_mp_test"]
     saved = json.loads((tmp_path / "out" / "metrics" / "mp_noroom_mp" / "test_seen.json").read_text())
     assert saved["task_type"] == "noroom_mp" and saved["mean"]["original_num"] == 2
-    md = (tmp_path / "out" / "tables" / "mp_noroom_mp_noroom_mp_test.md").read_text()
+    md = (tmp_path / "out" / "tables" / "mp_mp_noroom_mp_test.md").read_text()
     assert "Room Success" not in md and "| Metric | Test Seen |" in md

@@ -137,6 +137,7 @@ def _report_run(
     maps_per_outcome: int,
     map_seed: int,
     written: list[Path],
+    first_group: bool = True,
 ) -> RunReport:
     radius, comparison = _scoring(run, radius, comparison)
     root = _data_root(run, data)
@@ -173,7 +174,7 @@ def _report_run(
         else:
             notes.append(f"{phase}: no asking reasons recorded")
 
-    trained = run.policy is None or run.policy.startswith("model")
+    trained = (run.policy is None or run.policy.startswith("model")) and first_group
     curve_file = next((run.path / n for n in CURVE_FILES if (run.path / n).is_file()), None)
     if trained and curve_file is not None:
         reader = curves_from_metrics_csv if curve_file.suffix == ".csv" else curves_from_intermediate
@@ -251,7 +252,7 @@ def _tables(reports: Sequence[RunReport]) -> list[Table]:
             if task_type in ORIGINAL_COLUMNS:
                 original.setdefault((task_type, phase), []).append((rep.run.label, by_split))
             else:
-                name = f"{rep.run.slug}_{task_type}_{phase}"
+                name = f"mp_{rep.run.slug}_{phase}"
                 tables.append(mp_table(name, rep.run.label, task_type, by_split))
     for (task_type, phase), models in sorted(original.items()):
         tables.append(original_table(f"{task_type}_{phase}", task_type, phase, models))
@@ -329,9 +330,12 @@ def build_report(
     for folder in found:
         if progress is not None:
             progress(f"report: {folder.name}")
+        drawn = False  # training curves and COM heatmap: once per run folder, with its first model group
         for run, episodes in run_groups(folder):
+            trained = run.policy is None or run.policy.startswith("model")
             reports.append(_report_run(run, episodes, out, None if data is None else Path(data), radius,
-                                       comparison, maps_per_outcome, map_seed, written))
+                                       comparison, maps_per_outcome, map_seed, written, first_group=not drawn))
+            drawn = drawn or trained
     tables = _tables(reports)
     for table in tables:
         for suffix, render in ((".md", to_markdown), (".tex", to_latex), (".csv", to_csv)):

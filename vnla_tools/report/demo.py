@@ -1,7 +1,9 @@
 """``vnla demo``: the whole pipeline on a fresh synthetic world, one progress line per stage.
 
 make-world -> gen-tasks -> build-com (COM, COM-RO, COM-WS) -> gen-mp (explicit, implicit, NoRoom)
--> train (baseline) -> evaluate (model, teacher and random-walk on test seen / unseen) -> report.
+-> train (baseline, COM, explicit and implicit multi-priority; the shipped ``cpu_*`` configs with a
+small budget) -> evaluate (each agent on its test seen / unseen tasks, the explicit agent also on
+NoRoom MP tasks, teacher and random-walk references) -> report.
 Everything goes under ``out``: ``data/`` (the world and its datasets), ``runs/`` and ``reports/``.
 ``quick`` shrinks every stage (fewer houses, tasks and iterations) to fit a few minutes on two cores.
 """
@@ -31,14 +33,20 @@ class DemoSize:
     val_max_tasks: int
 
 
-QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=60, mp_cap=200, train_iters=30, batch_size=32,
-                 eval_seeds=2, val_max_tasks=60)
-FULL = DemoSize(houses=24, task_scale=0.1, mp_eval_size=200, mp_cap=600, train_iters=300, batch_size=64,
-                eval_seeds=5, val_max_tasks=200)
+QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_iters=10, batch_size=16,
+                 eval_seeds=2, val_max_tasks=30)
+FULL = DemoSize(houses=16, task_scale=0.08, mp_eval_size=100, mp_cap=400, train_iters=60, batch_size=32,
+                eval_seeds=5, val_max_tasks=60)
 FEATURE_DIM = 64  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
 MP_TYPES = ("explicit", "implicit", "noroom")
 EVAL_SPLITS = ("test_seen", "test_unseen")
+TRAINED = (  # (run name, shipped config)
+    ("baseline", "cpu_default"),
+    ("com", "cpu_com"),
+    ("explicit", "cpu_mp_explicit"),
+    ("implicit", "cpu_mp_implicit"),
+)
 
 
 @dataclass
@@ -83,20 +91,30 @@ def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] =
         options = MpOptions(task_type=mp_type, seed=seed, cap=size.mp_cap, eval_size=size.mp_eval_size)
         stages.append((f"gen-mp {mp_type}", lambda o=options: generate_mp(root, o, progress=False)))
 
-    config = load_config("cpu_default", {"n_iters": size.train_iters, "batch_size": size.batch_size,
-                                         "log_every": size.train_iters, "save_every": size.train_iters,
-                                         "val_max_tasks": size.val_max_tasks, "seed": seed + 1})
-    run_dir = runs / "baseline"
-    stages.append((f"train baseline ({size.train_iters} iterations, batch {size.batch_size})",
-                   lambda: train(config, root, run_dir, progress=False)))
+    overrides = {"n_iters": size.train_iters, "batch_size": size.batch_size, "log_every": size.train_iters,
+                 "save_every": size.train_iters, "val_max_tasks": size.val_max_tasks, "seed": seed + 1}
     seeds = DEFAULT_SEEDS[: size.eval_seeds]
-    for split in EVAL_SPLITS:
-        stages.append((f"evaluate baseline on {split} ({len(seeds)} seeds)",
-                       lambda s=split: evaluate(root, config, split=s, seeds=seeds, run_dir=run_dir, progress=False)))
-        for policy in ("teacher", "random-walk"):
+    for name, config_name in TRAINED:
+        config = load_config(config_name, overrides)
+        run_dir = runs / name
+        stages.append((f"train {name} ({config_name}, {size.train_iters} iterations, batch {size.batch_size})",
+                       lambda c=config, r=run_dir: train(c, root, r, progress=False)))
+        for split in EVAL_SPLITS:
+            stages.append((f"evaluate {name} on {split} ({len(seeds)} seeds)",
+                           lambda c=config, r=run_dir, s=split: evaluate(root, c, split=s, seeds=seeds, run_dir=r,
+                                                                         progress=False)))
+            if name == "explicit":  # Table 4.4.7: the explicit agent on NoRoom multi-priority tasks
+                tasks = root.mp_dir("noroom") / f"noroom_{split}.json"
+                stages.append((f"evaluate explicit on NoRoom MP {split}",
+                               lambda c=config, r=run_dir, s=split, t=tasks: evaluate(
+                                   root, c, split=s, seeds=seeds, run_dir=r, tasks_file=t,
+                                   out_dir=r / "eval" / f"noroom_mp_{s}", progress=False)))
+    reference_config = load_config("cpu_default", overrides)
+    for policy in ("teacher", "random-walk"):
+        for split in EVAL_SPLITS:
             stages.append((f"evaluate {policy} on {split}",
-                           lambda s=split, p=policy: evaluate(root, config, split=s, seeds=seeds[:1], policy=p,
-                                                              run_dir=None, out_dir=runs / p / "eval" / s,
+                           lambda s=split, p=policy: evaluate(root, reference_config, split=s, seeds=seeds[:1],
+                                                              policy=p, out_dir=runs / p / "eval" / s,
                                                               progress=False)))
     report_out = out / "reports"
     stages.append(("report", lambda: build_report([runs], report_out, data=data)))
