@@ -75,7 +75,6 @@ DEFAULTS: dict[str, Any] = {
     "ask_feedback": "teacher",
     "val_splits": ["val_seen", "val_unseen"],
     "val_max_tasks": 0,  # 0 = every validation task
-    "feature_dim": 0,  # synthetic feature stores: dimension to build (0 = img_feature_size)
     "com": None,  # COM module settings (issue 7); None = off
     "mp_tasks": None,  # multi-priority task folder <root>/mp/<mp_tasks>/ (explicit, implicit, noroom, explicit_3, ...)
 }
