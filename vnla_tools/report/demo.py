@@ -60,8 +60,8 @@ class DemoResult:
     stage_seconds: dict[str, float]
 
 
-def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0) -> DemoResult:
-    """Run every stage into ``out`` (which must not already hold a demo's ``data/``)."""
+def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[tuple[str, Callable[[], Any]]]:
+    """The demo's stages in order: (progress name, zero-argument function doing the stage)."""
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
     from vnla_tools.agent.trainer import train
@@ -74,9 +74,6 @@ def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] =
     size = QUICK if quick else FULL
     out = Path(out)
     data, runs = out / "data", out / "runs"
-    if data.exists() and any(data.iterdir()):
-        raise DataError("demo folder already holds a data root; choose an empty --out", path=data)
-    timings: dict[str, float] = {}
     stages: list[tuple[str, Callable[[], Any]]] = []
     root = DataRoot(data)
 
@@ -116,13 +113,22 @@ def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] =
                            lambda s=split, p=policy: evaluate(root, reference_config, split=s, seeds=seeds[:1],
                                                               policy=p, out_dir=runs / p / "eval" / s,
                                                               progress=False)))
-    report_out = out / "reports"
-    stages.append(("report", lambda: build_report([runs], report_out, data=data)))
+    stages.append(("report", lambda: build_report([runs], out / "reports", data=data)))
+    return stages
 
+
+def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0) -> DemoResult:
+    """Run every stage into ``out`` (which must not already hold a demo's ``data/``)."""
+    out = Path(out)
+    data = out / "data"
+    if data.exists() and any(data.iterdir()):
+        raise DataError("demo folder already holds a data root; choose an empty --out", path=data)
+    stages = demo_stages(out, quick, seed)
+    timings: dict[str, float] = {}
     for k, (name, work) in enumerate(stages, start=1):
         started = time.perf_counter()
         echo(f"demo [{k}/{len(stages)}] {name} ...")
         work()
         timings[name] = time.perf_counter() - started
         echo(f"demo [{k}/{len(stages)}] {name}: done in {timings[name]:.1f} s")
-    return DemoResult(out, data, runs, report_out / "index.md", timings)
+    return DemoResult(out, data, out / "runs", out / "reports" / "index.md", timings)
