@@ -163,8 +163,8 @@ def validate_config(config: dict[str, Any], path: Path | None = None) -> None:
         raise DataError("nav_classes must be distinct agent action indices", path=path, field="nav_classes")
     if START in classes and FIRST_GOAL in classes:
         raise DataError("nav_classes holds either <start> (compat) or <first_goal> (intent)", path=path, field="nav_classes")
-    com_settings(config["com"])
-    check_mp_tasks(config["mp_tasks"])
+    com_settings(config.get("com"))
+    check_mp_tasks(config.get("mp_tasks"))
     for key in ("batch_size", "n_iters", "log_every", "save_every", "max_episode_length", "max_ask_budget"):
         if not isinstance(config[key], int) or config[key] <= 0:
             raise DataError("must be a positive integer", path=path, field=key)
