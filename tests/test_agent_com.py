@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -68,6 +69,9 @@ def test_training_changes_weights_but_never_the_matrix(root, tmp_path):
     train(config, root, run, progress=False)
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     assert not any("matrix" in k for k in state["model"])
+    manifest = json.loads((run / "manifest.json").read_text())["com_matrix"]
+    assert manifest["sha256"] == hashlib.sha256((root.com_dir / "com_pmi.pt").read_bytes()).hexdigest()
+    assert manifest["shape"] == [289, 289]
     model = build_model(run_config(run), 20, 1, torch.device("cpu"), root)
     written, _ = load_com(root.com_dir / "com_pmi")
     assert torch.equal(model.extra_module.matrix, written)

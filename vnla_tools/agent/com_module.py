@@ -8,8 +8,8 @@ to the decoder LSTM input in both decoding passes (``VNLAModel.extra_module``).
 M is never trained: it is a *non-persistent buffer* — it follows ``.to(device)``, is not a
 parameter (so no optimizer sees it) and is **not in the checkpoint's state dict**; it is re-read
 from the data root's COM file every time the model is built, as in the original code. The file's
-SHA-256 is kept in :attr:`ComModule.matrix_sha256` (and in ``manifest.json`` of a run by the
-trainer) so a rebuilt matrix can be told apart.
+SHA-256 is kept in :attr:`ComModule.matrix_sha256` and in a run's ``manifest.json``
+(``com_matrix``, :func:`com_manifest`) so a rebuilt matrix can be told apart.
 
 Beyond the dissertation (whose Output A is unconstrained): ``com.detection_loss`` > 0 adds, at
 every training step, ``coefficient · BCE(A_objects, labels in view)`` where the labels come from
@@ -117,6 +117,7 @@ class ComModule(nn.Module):
         dropout: float = 0.5,
         detection_loss: float = 0.0,
         matrix_sha256: str = "",
+        matrix_file: str = "",
     ) -> None:
         super().__init__()
         n = int(matrix.shape[0])
@@ -133,6 +134,7 @@ class ComModule(nn.Module):
         self.output_size = n
         self.detection_coefficient = float(detection_loss)
         self.matrix_sha256 = matrix_sha256
+        self.matrix_file = matrix_file
         objects = {name: k for k, name in enumerate(accepted_objects())}
         pairs = [(objects[name], col) for col, name in enumerate(self.labels) if name in objects]
         self.register_buffer("object_ids", torch.tensor([p[0] for p in pairs], dtype=torch.long), persistent=False)
@@ -180,7 +182,16 @@ def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule
         config["dropout_ratio"],
         settings.detection_loss,
         _file_sha256(_pt_file(source)),
+        str(_pt_file(source)),
     )
+
+
+def com_manifest(model: nn.Module) -> dict[str, Any]:
+    """``{"com_matrix": {file, sha256, shape}}`` for a model with a COM module (``{}`` without), for run manifests."""
+    module = getattr(model, "extra_module", None)
+    if not isinstance(module, ComModule):
+        return {}
+    return {"com_matrix": {"file": module.matrix_file, "sha256": module.matrix_sha256, "shape": list(module.matrix.shape)}}
 
 
 def detection_scores(

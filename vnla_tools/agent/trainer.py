@@ -33,6 +33,7 @@ from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.evaluator import rollout_split, score
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
+from vnla_tools.agent.com_module import com_manifest
 from vnla_tools.agent.multipriority import selection_score
 from vnla_tools.agent.rollout import Rollout, RolloutMode
 from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
@@ -305,6 +306,7 @@ def train(
     vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
     trainer = Trainer(config, data, vocab, dev, rank, world)
     trainer.manifest = {"seed": config["seed"], "tool_version": __version__, "data": data.manifest(splits), "world_size": world}
+    trainer.manifest.update(com_manifest(trainer.model))
     if state is not None:
         trainer.load(state)
     csv_path = run_dir / "metrics.csv"
