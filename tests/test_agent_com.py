@@ -145,3 +145,24 @@ def test_missing_matrix_is_a_clear_error(tmp_path):
     config = com_config(tmp_path, "ro")
     with pytest.raises(DataError, match="COM tensor file not found"):
         build_model(config, 20, 1, torch.device("cpu"), DataRoot(tmp_path))
+
+
+def test_house_frustum_labels_contain_the_synthetic_labels_in_view(root):
+    """Real-data labels (.house objects in the frustum, no wall test) ⊇ the synthetic store's (frustum + walls)."""
+    from vnla_tools.agent.com_module import label_source
+    from vnla_tools.agent.view_labels import HouseViewLabels
+
+    graphs = load_graphs(root)
+    names, vps, views = held_out_views(graphs, sorted(graphs)[:2])
+    store = open_feature_store(root, dim=16)
+    synthetic = store.labels_in_view(names, vps, views)
+    frustum = HouseViewLabels(root, graphs).labels_in_view(names, vps, views)
+    assert synthetic.any() and not (synthetic & ~frustum).any()
+    assert frustum.sum() >= synthetic.sum()
+    assert label_source(store, graphs) is store
+
+    class NoLabels:  # a store of real features: labels come from the root's .house files
+        def __init__(self, root):
+            self.root = root
+
+    assert isinstance(label_source(NoLabels(root), graphs), HouseViewLabels)

@@ -13,7 +13,8 @@ SHA-256 is kept in :attr:`ComModule.matrix_sha256` and in a run's ``manifest.jso
 
 Beyond the dissertation (whose Output A is unconstrained): ``com.detection_loss`` > 0 adds, at
 every training step, ``coefficient · BCE(A_objects, labels in view)`` where the labels come from
-the feature store (``labels_in_view``, synthetic worlds). :func:`detection_scores` measures how
+the synthetic feature store (``labels_in_view``) or, on real data, from the ``.house`` objects in
+the view frustum (:mod:`vnla_tools.agent.view_labels`). :func:`detection_scores` measures how
 well A predicts the labels in view on held-out views.
 
 Config value ``com``: None (off), a variant name (``"com"``/``"ro"``/``"ws"``), a path to a COM
@@ -35,7 +36,9 @@ from torch.nn import functional as F
 from vnla_tools.agent.model import SeededDropout
 from vnla_tools.com import load_com
 from vnla_tools.errors import DataError
+from vnla_tools.agent.view_labels import HouseViewLabels
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.features import SyntheticFeatureStore
 from vnla_tools.io.labels import accepted_objects
 
 COM_VARIANTS = ("com", "ro", "ws")
@@ -135,6 +138,7 @@ class ComModule(nn.Module):
         self.detection_coefficient = float(detection_loss)
         self.matrix_sha256 = matrix_sha256
         self.matrix_file = matrix_file
+        self._labels: Any = None  # labels-in-view source, found on the first detection-loss step
         objects = {name: k for k, name in enumerate(accepted_objects())}
         pairs = [(objects[name], col) for col, name in enumerate(self.labels) if name in objects]
         self.register_buffer("object_ids", torch.tensor([p[0] for p in pairs], dtype=torch.long), persistent=False)
@@ -162,9 +166,22 @@ class ComModule(nn.Module):
         """The rollout's per-step extra loss: detection BCE on the batch's current views (None when off)."""
         if self.detection_coefficient <= 0:
             return None
-        store = getattr(batch.features_store, "store", batch.features_store)  # AgentData's dense table wraps the store
-        in_view = store.labels_in_view(batch.scans, batch.sim.viewpoint_ix, batch.sim.view_index)
+        if self._labels is None:
+            store = getattr(batch.features_store, "store", batch.features_store)  # AgentData's dense table wraps the store
+            self._labels = label_source(store, batch.sim.tables.graphs)
+        in_view = self._labels.labels_in_view(batch.scans, batch.sim.viewpoint_ix, batch.sim.view_index)
         return self.detection_loss(feature, in_view)
+
+
+def label_source(store: Any, graphs: dict) -> Any:
+    """Where labels in view come from: a synthetic feature store itself, else the root's ``.house``
+    objects in the view frustum (:class:`~vnla_tools.agent.view_labels.HouseViewLabels`, real data)."""
+    if isinstance(store, SyntheticFeatureStore):
+        return store
+    root = getattr(store, "root", None)
+    if root is None:
+        raise DataError("labels in view need a synthetic feature store or a data root with .house files", field="com.detection_loss")
+    return HouseViewLabels(root, graphs)
 
 
 def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule | None:
@@ -202,9 +219,11 @@ def detection_scores(
     view_index: np.ndarray,
     batch_size: int = 2048,
     threshold: float = 0.5,
+    labels: Any = None,
 ) -> dict[str, float]:
     """How well Output A (object items, eval mode) predicts the labels in the given views.
 
+    ``labels`` gives labels in view (default: ``store``; see :func:`label_source`).
     ``accuracy``: share of (view, label) entries with ``A > threshold`` equal to "in view";
     ``positive_rate`` the share of true entries, so ``1 - positive_rate`` is the all-absent
     baseline; ``precision``, ``recall``, ``f1`` over the positive class; ``auc``: probability
@@ -219,7 +238,7 @@ def detection_scores(
             sl = slice(lo, lo + batch_size)
             feat = torch.from_numpy(store.features(list(scans[sl]), viewpoint_ix[sl], view_index[sl])).to(device)
             a = module.detect(feat)[:, module.object_columns].cpu().numpy()
-            truth = np.asarray(store.labels_in_view(list(scans[sl]), viewpoint_ix[sl], view_index[sl]))
+            truth = np.asarray((labels if labels is not None else store).labels_in_view(list(scans[sl]), viewpoint_ix[sl], view_index[sl]))
             scores.append(a)
             truths.append(truth[:, module.object_ids.cpu().numpy()])
     module.train(was_training)
@@ -274,7 +293,8 @@ def detection_report(model: nn.Module | None, data: Any, scans: Sequence[str]) -
         return {}
     store = getattr(data.features, "store", data.features)  # AgentData's dense table wraps the store
     try:
-        scores = detection_scores(module, store, *held_out_views(data.graphs, sorted(scans)))
+        labels = label_source(store, data.graphs)
+        scores = detection_scores(module, store, *held_out_views(data.graphs, sorted(scans)), labels=labels)
     except DataError as exc:
         return {"com_detection": {"error": exc.message}}
     scores["scans"] = len(set(scans))
