@@ -134,7 +134,8 @@ def test_com_settings_values():
     assert com_settings("ro").variant == "ro"
     assert com_settings("some/where.pt").path == "some/where.pt"
     assert com_settings({"detection_loss": True}).detection_loss == 1.0
-    for bad in ({"variant": "xx"}, {"norm": "log"}, {"colour": 1}, {"hidden_sizes": [4]}, {"detection_loss": -1}, 3):
+    assert com_settings({"pos_weight": 40}).pos_weight == 40.0
+    for bad in ({"variant": "xx"}, {"norm": "log"}, {"colour": 1}, {"hidden_sizes": [4]}, {"detection_loss": -1}, {"pos_weight": 0}, 3):
         with pytest.raises(DataError):
             com_settings(bad)
 

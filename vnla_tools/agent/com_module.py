@@ -49,6 +49,7 @@ COM_DEFAULTS: dict[str, Any] = {
     "path": None,  # explicit COM prefix or .pt file (absolute, or relative to the data root)
     "hidden_sizes": [1024, 512],  # the detection head's two hidden layers
     "detection_loss": 0.0,  # coefficient of the BCE supervision of Output A (0 = off, the dissertation)
+    "pos_weight": 1.0,  # BCE weight of "in view" entries (1 = plain BCE; ~40 balances the embedded world's 2.3 %)
 }
 
 
@@ -61,6 +62,7 @@ class ComSettings:
     path: str | None
     hidden_sizes: tuple[int, ...]
     detection_loss: float
+    pos_weight: float = 1.0
 
     def source(self, root: DataRoot | None) -> Path:
         """The COM prefix or ``.pt`` file this setting names, on ``root``."""
@@ -97,7 +99,10 @@ def com_settings(value: Any) -> ComSettings | None:
     coef = 1.0 if coef is True else 0.0 if coef is False else coef
     if not isinstance(coef, (int, float)) or coef < 0:
         raise DataError("com.detection_loss must be a coefficient >= 0 (or true/false)", field="com.detection_loss")
-    return ComSettings(merged["variant"], merged["norm"], merged["path"], tuple(hidden), float(coef))
+    pos_weight = merged["pos_weight"]
+    if not isinstance(pos_weight, (int, float)) or isinstance(pos_weight, bool) or pos_weight <= 0:
+        raise DataError("com.pos_weight must be a number > 0", field="com.pos_weight")
+    return ComSettings(merged["variant"], merged["norm"], merged["path"], tuple(hidden), float(coef), float(pos_weight))
 
 
 def _file_sha256(path: Path) -> str:
@@ -121,6 +126,7 @@ class ComModule(nn.Module):
         detection_loss: float = 0.0,
         matrix_sha256: str = "",
         matrix_file: str = "",
+        pos_weight: float = 1.0,
     ) -> None:
         super().__init__()
         n = int(matrix.shape[0])
@@ -136,6 +142,7 @@ class ComModule(nn.Module):
         self.labels = list(labels)
         self.output_size = n
         self.detection_coefficient = float(detection_loss)
+        self.pos_weight = float(pos_weight)
         self.matrix_sha256 = matrix_sha256
         self.matrix_file = matrix_file
         self._labels: Any = None  # labels-in-view source, found on the first detection-loss step
@@ -157,10 +164,11 @@ class ComModule(nn.Module):
         return self.detect(feature) @ self.matrix
 
     def detection_loss(self, feature: torch.Tensor, in_view: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """Coefficient · mean BCE of Output A's object items against ``in_view`` bool [B, 289]."""
+        """Coefficient · mean BCE (present entries weighted by ``pos_weight``) of Output A's object items against ``in_view`` bool [B, 289]."""
         logits = self.detect_logits(feature)[:, self.object_columns]
         target = torch.as_tensor(np.asarray(in_view), device=logits.device)[:, self.object_ids].to(logits.dtype)
-        return self.detection_coefficient * F.binary_cross_entropy_with_logits(logits, target)
+        weight = torch.full((), self.pos_weight, device=logits.device, dtype=logits.dtype)
+        return self.detection_coefficient * F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight)
 
     def auxiliary_loss(self, batch: Any, feature: torch.Tensor) -> torch.Tensor | None:
         """The rollout's per-step extra loss: detection BCE on the batch's current views (None when off)."""
@@ -200,6 +208,7 @@ def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule
         settings.detection_loss,
         _file_sha256(_pt_file(source)),
         str(_pt_file(source)),
+        settings.pos_weight,
     )
 
 
