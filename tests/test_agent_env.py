@@ -6,12 +6,12 @@ import numpy as np
 import torch
 
 from agent_world import ConstantFeatures, corridor_graph
-from vnla_tools.agent.env import EnvSettings, EpisodeBatch, forward_index
+from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.rollout import Rollout, RolloutMode
 from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import build_vocab
 from vnla_tools.agent.config import load_config
-from vnla_tools.nav.actions import END, FIRST_GOAL, FORWARD, IGNORE, LEFT, RIGHT
+from vnla_tools.nav.actions import END, FIRST_GOAL, FORWARD, IGNORE, LEFT, RIGHT, forward_actions
 from vnla_tools.nav.sim import BatchSimulator
 
 
@@ -48,7 +48,7 @@ def test_time_budget_ends_episode():
 
 def test_forward_reinterpretation_follows_the_goal_path():
     batch = make_batch([(("v0",),)], ["v3"], [5], heading=np.pi)
-    assert forward_index(batch.sim, batch.current_goals()).tolist() == [1]
+    assert forward_actions(batch.sim, batch.current_goals())[:, 0].tolist() == [1]
     batch.step(np.array([FORWARD]))
     assert batch.sim.viewpoint_ix.tolist() == [2]
     # facing +y while the goal is behind: forward takes the candidate closest to the view centre

@@ -13,7 +13,6 @@ exactly on a goal of a non-final subtask switches to the next one.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -23,33 +22,9 @@ from vnla_tools.agent.advisor import advise, sim_to_agent
 from vnla_tools.agent.ask_teacher import AskThresholds, ask_teacher
 from vnla_tools.agent.tasks import AgentTask, help_budgets
 from vnla_tools.agent.verbalize import verbalize
-from vnla_tools.nav.actions import END, FIRST_GOAL, FORWARD, IGNORE, SIM_TRIPLES
+from vnla_tools.nav.actions import END, FIRST_GOAL, IGNORE, agent_to_sim
 from vnla_tools.nav.sim import BatchSimulator
 from vnla_tools.nav.teacher import nearest_goals, next_actions
-
-TURN_LIMIT = math.pi / 6
-
-
-def forward_index(sim: BatchSimulator, goals: np.ndarray) -> np.ndarray:
-    """Navigable index executed for ``forward`` (simulator.md §4), using the current goals.
-
-    The next viewpoint towards the nearest goal if it is near the view centre and the camera
-    need not look up/down first; else 1 (the candidate closest to the centre); 0 when the
-    navigable list has no candidate (the MP code's guard).
-    """
-    _, nxt, _ = nearest_goals(sim, goals)
-    rows = np.arange(sim.batch_size)
-    match = sim.nav_ix == nxt[:, None]
-    match[:, 0] = False
-    found = match.any(axis=1)
-    i = match.argmax(axis=1)
-    rel_h = sim.nav_rel_heading[rows, i]
-    rel_e = sim.nav_rel_elevation[rows, i]
-    level = sim.view_index // 12
-    ok = found & (np.abs(rel_h) <= TURN_LIMIT)
-    ok &= ~((rel_e > TURN_LIMIT) & (level < 2)) & ~((rel_e < -TURN_LIMIT) & (level > 0))
-    return np.where(ok, i, np.where(sim.nav_count > 1, 1, 0))
-
 
 @dataclass
 class EnvSettings:
@@ -263,10 +238,7 @@ class EpisodeBatch:
     def step(self, actions: np.ndarray) -> None:
         """Execute agent actions [B] (forward reinterpreted), record, update ``ended`` and subtasks."""
         actions = np.asarray(actions, dtype=np.int64)
-        triples = SIM_TRIPLES[actions].copy()
-        fwd = actions == FORWARD
-        if fwd.any():
-            triples[fwd, 0] = forward_index(self.sim, self.current_goals())[fwd]
+        triples = agent_to_sim(self.sim, actions, self.current_goals())
         if self.settings.ended_agents == "freeze":
             triples[self.ended] = 0
         before = self.sim.viewpoint_ix.copy()
