@@ -335,6 +335,21 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
     click.echo(f"evaluate: {policy}/{metrics['ask_policy']} on {split}, {n_seeds} seeds: {shown} -> {out_dir}")
 
 
+@vnla.command("demo")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("vnla-demo"), show_default=True,
+              help="Folder for the demo's data/, runs/ and reports/ (must not hold a demo already).")
+@click.option("--quick", is_flag=True, help="Smaller world, datasets and training (minutes instead of half an hour).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every generated stage.")
+def demo_command(out: Path, quick: bool, seed: int) -> None:
+    """The whole pipeline on a fresh default-style world: make-world, gen-tasks, build-com (all variants),
+    gen-mp (all types), train (baseline, COM, explicit and implicit multi-priority), evaluate, report."""
+    from vnla_tools.report.demo import run_demo
+
+    result = run_demo(out, quick=quick, seed=seed, echo=lambda line: click.echo(line, err=True))
+    total = sum(result.stage_seconds.values())
+    click.echo(f"demo: {len(result.stage_seconds)} stages in {total / 60:.1f} min; report: {result.report_index}")
+
+
 # --- end of commands ---
 
 

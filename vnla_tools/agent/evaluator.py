@@ -32,7 +32,7 @@ from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_output, write_json
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.connectivity import NavGraph
-from vnla_tools.metrics import jsonable, summarize, summarize_seeds
+from vnla_tools.metrics import check_trajectory_edges, jsonable, summarize, summarize_seeds
 
 DEFAULT_SEEDS = (123, 435, 6757, 867, 983)
 
@@ -238,6 +238,7 @@ def evaluate(
         seed_rows, _ = rollout_split(data, rollout, tasks, split, int(seed), mode, name, config["batch_size"], time_budget, bar.update)
         rows.extend(seed_rows)
     bar.close()
+    check_trajectory_edges(episodes_frame(rows), data.graphs)  # every recorded step must be a graph edge
     info["wall_s"] = round(time.perf_counter() - start, 3)
     if out_dir is None:
         base = run_dir / "eval" if run_dir is not None else Path("runs") / "eval"

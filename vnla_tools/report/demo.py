@@ -27,16 +27,17 @@ class DemoSize:
     task_scale: float
     mp_eval_size: int
     mp_cap: int
-    train_iters: int
+    train_iters: int  # single-goal agents (baseline, COM)
+    mp_train_iters: int  # multi-priority agents (episodes up to 60 steps, so each iteration costs more)
     batch_size: int
     eval_seeds: int
     val_max_tasks: int
 
 
-QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_iters=10, batch_size=16,
-                 eval_seeds=2, val_max_tasks=30)
-FULL = DemoSize(houses=16, task_scale=0.08, mp_eval_size=100, mp_cap=400, train_iters=60, batch_size=32,
-                eval_seeds=5, val_max_tasks=60)
+QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_iters=10, mp_train_iters=10,
+                 batch_size=16, eval_seeds=2, val_max_tasks=30)
+FULL = DemoSize(houses=16, task_scale=0.08, mp_eval_size=100, mp_cap=400, train_iters=300, mp_train_iters=150,
+                batch_size=100, eval_seeds=5, val_max_tasks=100)
 FEATURE_DIM = 64  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
 MP_TYPES = ("explicit", "implicit", "noroom")
@@ -88,13 +89,17 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[tup
         options = MpOptions(task_type=mp_type, seed=seed, cap=size.mp_cap, eval_size=size.mp_eval_size)
         stages.append((f"gen-mp {mp_type}", lambda o=options: generate_mp(root, o, progress=False)))
 
-    overrides = {"n_iters": size.train_iters, "batch_size": size.batch_size, "log_every": size.train_iters,
-                 "save_every": size.train_iters, "val_max_tasks": size.val_max_tasks, "seed": seed + 1}
+    def overrides(iters: int) -> dict[str, Any]:
+        every = max(1, iters // 3)  # three validations per run
+        return {"n_iters": iters, "batch_size": size.batch_size, "log_every": every, "save_every": every,
+                "val_max_tasks": size.val_max_tasks, "seed": seed + 1}
+
     seeds = DEFAULT_SEEDS[: size.eval_seeds]
     for name, config_name in TRAINED:
-        config = load_config(config_name, overrides)
+        iters = size.mp_train_iters if config_name.startswith("cpu_mp_") else size.train_iters
+        config = load_config(config_name, overrides(iters))
         run_dir = runs / name
-        stages.append((f"train {name} ({config_name}, {size.train_iters} iterations, batch {size.batch_size})",
+        stages.append((f"train {name} ({config_name}, {iters} iterations, batch {size.batch_size})",
                        lambda c=config, r=run_dir: train(c, root, r, progress=False)))
         for split in EVAL_SPLITS:
             stages.append((f"evaluate {name} on {split} ({len(seeds)} seeds)",
@@ -106,7 +111,7 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[tup
                                lambda c=config, r=run_dir, s=split, t=tasks: evaluate(
                                    root, c, split=s, seeds=seeds, run_dir=r, tasks_file=t,
                                    out_dir=r / "eval" / f"noroom_mp_{s}", progress=False)))
-    reference_config = load_config("cpu_default", overrides)
+    reference_config = load_config("cpu_default", overrides(size.train_iters))
     for policy in ("teacher", "random-walk"):
         for split in EVAL_SPLITS:
             stages.append((f"evaluate {policy} on {split}",
