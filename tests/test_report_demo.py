@@ -28,3 +28,24 @@ def test_demo_refuses_an_existing_data_root(tmp_path: Path) -> None:
     (tmp_path / "data" / "something").write_text("x")
     with pytest.raises(DataError, match="already holds a data root"):
         run_demo(tmp_path, quick=True, echo=lambda line: None)
+
+
+def test_quick_demo_runs_every_stage_end_to_end(tmp_path: Path) -> None:
+    """`vnla demo --quick` (the README's main job) from nothing to a report with every table and figure."""
+    from click.testing import CliRunner
+
+    from cli import vnla
+
+    result = CliRunner().invoke(vnla, ["demo", "--quick", "--out", str(tmp_path / "demo")], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    reports = tmp_path / "demo" / "reports"
+    index = (reports / "index.md").read_text()
+    for table in ("asknav_test", "mp_explicit_explicit_test", "mp_explicit_noroom_mp_test", "mp_implicit_test"):
+        for ext in ("md", "tex", "csv"):
+            assert (reports / "tables" / f"{table}.{ext}").is_file(), (table, ext)
+        assert f"tables/{table}.md" in index
+    pngs = sorted(p.name for p in (reports / "figures").rglob("*.png"))
+    assert any("help" in name for name in pngs) and any("reason" in name for name in pngs)
+    assert list((reports / "maps").rglob("*.png")), "episode maps"
+    for run in ("baseline", "com", "explicit", "implicit"):
+        assert (tmp_path / "demo" / "runs" / run / "checkpoints" / "last.pt").is_file()
