@@ -96,7 +96,11 @@ def discover_runs(dirs: Sequence[str | Path] | None = None) -> list[Run]:
     runs: dict[Path, Run] = {}
     for top in tops:
         if not top.is_dir():
-            raise DataError("runs folder does not exist", path=top)
+            raise DataError(
+                "runs folder does not exist (train and evaluate first: `vnla train`, "
+                "`vnla evaluate --run RUN`; or `vnla demo`)",
+                path=top,
+            )
         for episodes in sorted(top.rglob(EPISODES_FILE)):
             folder = _run_folder(episodes, top)
             key = folder.resolve()
