@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -111,10 +112,16 @@ def _ddp_worker(rank: int, world: int, port: int, root_path: str, config_file: s
     dist.destroy_process_group()
 
 
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
 def test_ddp_two_gloo_processes_share_weights_after_a_step(tiny, tmp_path):
     root, config_file = tiny
     out = tmp_path / "ddp.pt"
-    port = 29500 + os.getpid() % 1000
+    port = _free_port()  # a fixed port can still be held by an earlier run
     torch.multiprocessing.spawn(_ddp_worker, args=(2, port, str(root.path), str(config_file), str(out)), nprocs=2)
     result = torch.load(out)
     a, b = result["gathered"]

@@ -46,9 +46,27 @@ def _task_type(item: dict[str, Any], kind: str) -> str:
     return "noroom_mp" if kind == "noroom" or not item.get("first_end_region_name") else "explicit"
 
 
+def _transformed_task(item: dict[str, Any], goal_sets: tuple[tuple[str, ...], ...], lengths: tuple[int, ...],
+                      budget_key: tuple[str, ...], task_type: str, extra: dict[str, Any] | None = None) -> AgentTask:
+    """An episode from an item in the transformed layout (``instr_id``, ``start_viewpoint``, ``initial_heading``, ``instruction``)."""
+    return AgentTask(
+        instr_id=str(item["instr_id"]),
+        scan=item["scan"],
+        start_viewpoint=item["start_viewpoint"],
+        heading=float(item["initial_heading"]),
+        instruction=item["instruction"],
+        goal_sets=goal_sets,
+        traj_lengths=lengths,
+        budget_key=budget_key,
+        task_type=task_type,
+        extra=extra or {},
+    )
+
+
 def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> list[AgentTask]:
     """Expand validated task items (``read_tasks``) into episodes; ``kind`` names original tasks."""
     out: list[AgentTask] = []
+    key_room = "object_name" if kind == "noroom" else "end_region_name"
     for item in items:
         if "goal_viewpoints_per_subtask" in item:  # N-subtask multi-priority item (multipriority.py)
             out.append(n_subtask_task(item, kind))
@@ -61,42 +79,14 @@ def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> l
             else:
                 key = (item["start_region_name"], item["first_object_name"], item["second_object_name"])
             extra = {k: item[k] for k in ("short_path_length", "long_path_length") if k in item}
-            out.append(
-                AgentTask(
-                    instr_id=str(item["instr_id"]),
-                    scan=item["scan"],
-                    start_viewpoint=item["start_viewpoint"],
-                    heading=float(item["initial_heading"]),
-                    instruction=item["instruction"],
-                    goal_sets=(tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"])),
-                    traj_lengths=lengths,
-                    budget_key=key,
-                    task_type=ttype,
-                    extra=extra,
-                )
-            )
+            goal_sets = (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
+            out.append(_transformed_task(item, goal_sets, lengths, key, ttype, extra))
             continue
-        key_room = "object_name" if kind == "noroom" else "end_region_name"
+        key = (item["start_region_name"], item[key_room])
         if "goal_viewpoints" in item:  # transformed original (formats.md §4)
-            out.append(
-                AgentTask(
-                    instr_id=str(item["instr_id"]),
-                    scan=item["scan"],
-                    start_viewpoint=item["start_viewpoint"],
-                    heading=float(item["initial_heading"]),
-                    instruction=item["instruction"],
-                    goal_sets=(tuple(item["goal_viewpoints"]),),
-                    traj_lengths=lengths,
-                    budget_key=(item["start_region_name"], item[key_room]),
-                    task_type=kind,
-                )
-            )
+            out.append(_transformed_task(item, (tuple(item["goal_viewpoints"]),), lengths, key, kind))
             continue
         goals = tuple(path[-1] for path in item["paths"])
-        if kind == "noroom":
-            key = (item["start_region_name"], item["object_name"])
-        else:
-            key = (item["start_region_name"], item["end_region_name"])
         for j, text in enumerate(item["instructions"]):
             out.append(
                 AgentTask(
