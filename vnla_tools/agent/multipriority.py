@@ -75,22 +75,13 @@ def n_subtask_task(item: dict[str, Any], kind: str = "asknav") -> Any:
     (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
     oracles.md §5's MP keys extended to N.
     """
-    from vnla_tools.agent.tasks import AgentTask
+    from vnla_tools.agent.tasks import transformed_task
 
     rooms = list(item["end_region_name_per_subtask"])
     roomless = kind == "noroom" or not all(rooms)
     key = (item["start_region_name"], *(item["object_name_per_subtask"] if roomless else rooms))
-    return AgentTask(
-        instr_id=str(item["instr_id"]),
-        scan=item["scan"],
-        start_viewpoint=item["start_viewpoint"],
-        heading=float(item["initial_heading"]),
-        instruction=item["instruction"],
-        goal_sets=subtask_goal_sets(item),
-        traj_lengths=tuple(len(t) for t in item.get("trajectories", [])),
-        budget_key=tuple(key),
-        task_type="noroom_mp" if roomless else "explicit",
-    )
+    lengths = tuple(len(t) for t in item.get("trajectories", []))
+    return transformed_task(item, subtask_goal_sets(item), lengths, tuple(key), "noroom_mp" if roomless else "explicit")
 
 
 def selection_score(metrics: dict[str, Any]) -> float:

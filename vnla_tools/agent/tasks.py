@@ -46,7 +46,7 @@ def _task_type(item: dict[str, Any], kind: str) -> str:
     return "noroom_mp" if kind == "noroom" or not item.get("first_end_region_name") else "explicit"
 
 
-def _transformed_task(item: dict[str, Any], goal_sets: tuple[tuple[str, ...], ...], lengths: tuple[int, ...],
+def transformed_task(item: dict[str, Any], goal_sets: tuple[tuple[str, ...], ...], lengths: tuple[int, ...],
                       budget_key: tuple[str, ...], task_type: str, extra: dict[str, Any] | None = None) -> AgentTask:
     """An episode from an item in the transformed layout (``instr_id``, ``start_viewpoint``, ``initial_heading``, ``instruction``)."""
     return AgentTask(
@@ -80,11 +80,11 @@ def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> l
                 key = (item["start_region_name"], item["first_object_name"], item["second_object_name"])
             extra = {k: item[k] for k in ("short_path_length", "long_path_length") if k in item}
             goal_sets = (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
-            out.append(_transformed_task(item, goal_sets, lengths, key, ttype, extra))
+            out.append(transformed_task(item, goal_sets, lengths, key, ttype, extra))
             continue
         key = (item["start_region_name"], item[key_room])
         if "goal_viewpoints" in item:  # transformed original (formats.md §4)
-            out.append(_transformed_task(item, (tuple(item["goal_viewpoints"]),), lengths, key, kind))
+            out.append(transformed_task(item, (tuple(item["goal_viewpoints"]),), lengths, key, kind))
             continue
         goals = tuple(path[-1] for path in item["paths"])
         for j, text in enumerate(item["instructions"]):
