@@ -5,6 +5,10 @@ navigable index) over the real graphs, at batch sizes 1, 100 and 1000, measured 
 The baseline is the straightforward implementation: one simulator object per batch slot, each
 recomputing its navigable list (filter, atan2, sort) in Python after every action.
 
+Columns: ``array steps/s`` times ``make_actions`` alone (the state moves; navigable records are
+gathered on first access); ``+ read arrays`` also fetches every array attribute after each step,
+the most an environment can ask for. ``ratio`` and ``ratio(read)`` divide them by the baseline.
+
     python benchmarks/sim_speed.py [--data DIR] [--seed 0]
 """
 

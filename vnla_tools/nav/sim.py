@@ -11,8 +11,10 @@ connectivity file), ``global_ix`` (row in the stacked tables), ``view_index``, `
 ``elevation``, ``step``, ``nav_count``, and the navigable list padded to ``K`` columns:
 ``nav_ix`` [B, K] (int32 viewpoint_ix, -1 padded, column 0 = current viewpoint), ``nav_mask``,
 ``nav_rel_heading``, ``nav_rel_elevation``, ``nav_rel_distance`` [B, K] (float32, 0 padded).
-A step gathers one packed record per episode; the ``nav_*`` arrays are views into it (made on
-attribute access), ``heading``/``elevation`` are looked up from ``view_index`` on access.
+A step only moves each episode to its new view-table row (one gather for the target viewpoint,
+one for the view after the turn, one for the list length). The ``nav_*`` arrays are views into
+one packed record per episode, gathered on the first access after a step; ``heading`` and
+``elevation`` are looked up from ``view_index`` on access.
 """
 
 from __future__ import annotations
@@ -104,22 +106,14 @@ def _scan_view_lists(positions: np.ndarray, adjacency: np.ndarray) -> tuple[np.n
     return ix, rel, count + 1
 
 
-RECORD_PARTS = 5  # viewpoint_ix, rel heading, rel elevation, rel distance, target row * 36
-
-
-def _record_words(k: int) -> int:
-    """32-bit words per view record: 5 * K data words plus the K mask bytes rounded up to words."""
-    return RECORD_PARTS * k + (k + 3) // 4
-
-
-def _records(words: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Pack [R, 5, K] int32 words and an [R, K] bool mask into R void records."""
-    rows, parts, k = words.shape
-    size = 4 * _record_words(k)
-    raw = np.zeros((rows, size), dtype=np.uint8)
-    raw[:, : 4 * parts * k] = words.reshape(rows, parts * k).view(np.uint8)
-    raw[:, 4 * parts * k : (4 * parts + 1) * k] = mask
-    return raw.view(np.dtype((np.void, size))).ravel()
+def record_dtype(k: int) -> np.dtype:
+    """One view's navigable list, padded to ``k``: viewpoint_ix (-1 padded), the three relative
+    values (0 padded) and the mask."""
+    return np.dtype(
+        [("ix", np.int32, (k,)), ("rel_heading", np.float32, (k,)), ("rel_elevation", np.float32, (k,)),
+         ("rel_distance", np.float32, (k,)), ("mask", np.bool_, (k,))],
+        align=True,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,11 +133,13 @@ class NavTables:
     positions32: np.ndarray  # [N, 3] float32 simulator positions
     included: np.ndarray  # [N] bool
     K: int
-    # One record per view-table row, gathered in one go: 5 x K 32-bit words = viewpoint_ix (int32,
-    # -1 padded); rel heading, rel elevation, rel distance (float32, 0 padded); the candidate's
-    # global row * 36 (int32, -1 padded: the start of its views in the table); then K mask bytes.
+    # One ``record_dtype(K)`` record per view-table row, stored as opaque void records: numpy
+    # gathers those many times faster than structured ones, and a gathered batch is viewed back.
     view_record: np.ndarray  # [N * 36] void records
     view_count: np.ndarray  # [N * 36]
+    # Row r * K + k: candidate k's global row * 36 (the start of its views in the table), -1 padded.
+    view_target: np.ndarray  # [N * 36 * K] int32
+    view_viewpoint: np.ndarray  # [N * 36] int32 viewpoint_ix of each row
     view_after: np.ndarray  # [36, 3, 3]
     view_heading: np.ndarray  # [36]
     view_elevation: np.ndarray  # [36]
@@ -177,12 +173,14 @@ class NavTables:
         positions = np.concatenate([graphs[s].positions for s in scans]).astype(np.float64)
         view = np.arange(NUM_VIEWS)
         rows = total * NUM_VIEWS
-        words = np.empty((rows, RECORD_PARTS, k), dtype=np.int32)
         flat_ix = view_ix.reshape(rows, k)
-        words[:, 0] = flat_ix
-        words[:, 1:4] = view_rel.reshape(3, rows, k).transpose(1, 0, 2).view(np.int32)
+        record = np.zeros(rows, dtype=record_dtype(k))
+        record["ix"] = flat_ix
+        for part, values in zip(("rel_heading", "rel_elevation", "rel_distance"), view_rel):
+            record[part] = values.reshape(rows, k)
+        record["mask"] = flat_ix >= 0
         row_scan_offset = np.repeat(offset[scan_of], NUM_VIEWS)[:, None]
-        words[:, 4] = np.where(flat_ix >= 0, (row_scan_offset + flat_ix) * NUM_VIEWS, -1)
+        target = np.where(flat_ix >= 0, (row_scan_offset + flat_ix) * NUM_VIEWS, -1).astype(np.int32)
         return cls(
             scans=scans,
             graphs=dict(graphs),
@@ -193,8 +191,10 @@ class NavTables:
             positions32=positions.astype(np.float32),
             included=np.concatenate([graphs[s].included for s in scans]),
             K=k,
-            view_record=_records(words, view_ix.reshape(rows, k) >= 0),
+            view_record=record.view(np.dtype((np.void, record.dtype.itemsize))),
             view_count=view_count.ravel(),
+            view_target=target.ravel(),
+            view_viewpoint=np.ascontiguousarray(flat_ix[:, 0]),
             view_after=_view_after_table(),
             view_heading=(view % HEADING_COUNT) * HEADING_INCREMENT,
             view_elevation=(view // HEADING_COUNT - 1) * ELEVATION_INCREMENT,
@@ -294,24 +294,26 @@ class BatchSimulator:
         t = self.tables
         self.scan_ix = t.scan_of[global_ix]
         self.scan_base = t.scan_offset[self.scan_ix]
-        self._record_width = _record_words(t.K)
-        self._word_base = np.arange(len(global_ix), dtype=np.intp) * self._record_width
-        self._target_base = self._word_base + 4 * t.K
+        self._record_dtype = record_dtype(t.K)
         self._action_shape = (len(global_ix), 3)
         self._view_record, self._view_count_u, self._view_after = t.view_record, t.view_count.view(np.uint64), t.view_after
+        self._view_target, self._view_viewpoint = t.view_target, t.view_viewpoint
         self._step = step  # every episode of a batch starts together and counts every call
-        k, b = t.K, len(global_ix)
-        self._grid_shape, self._byte_shape = (b, self._record_width), (b, 4 * self._record_width)
-        self._cols = [slice(part * k, (part + 1) * k) for part in range(RECORD_PARTS)]
-        self._mask_cols = slice(4 * RECORD_PARTS * k, (4 * RECORD_PARTS + 1) * k)
         self._refresh(global_ix * NUM_VIEWS + view_index, view_index)
 
     def _refresh(self, row: np.ndarray, view_index: np.ndarray) -> None:
-        """Gather the navigable records of the view-table rows ``row`` (= global_ix * 36 + view)."""
+        """Move to the view-table rows ``row`` (= global_ix * 36 + view); records are gathered lazily."""
         self._row = row
-        self._words = self._view_record[row].view(np.int32)
+        self._target_row = row * self.tables.K
         self.view_index = view_index
         self._count_u = self._view_count_u[row]
+        self._record = None
+
+    def _records(self) -> np.ndarray:
+        """The navigable records of the current rows, ``record_dtype(K)`` (gathered once per step)."""
+        if self._record is None:
+            self._record = self._view_record[self._row].view(self._record_dtype)
+        return self._record
 
     @property
     def step(self) -> np.ndarray:
@@ -331,7 +333,7 @@ class BatchSimulator:
     @property
     def viewpoint_ix(self) -> np.ndarray:
         """[B] list position of each episode's viewpoint in its scan's connectivity file."""
-        return self._words[self._word_base]
+        return self._view_viewpoint[self._row]
 
     @property
     def heading(self) -> np.ndarray:
@@ -348,27 +350,27 @@ class BatchSimulator:
     @property
     def nav_ix(self) -> np.ndarray:
         """[B, K] int32 viewpoint_ix of the navigable list, -1 padded; column 0 = current viewpoint."""
-        return self._words.reshape(self._grid_shape)[:, self._cols[0]]
+        return self._records()["ix"]
 
     @property
     def nav_rel_heading(self) -> np.ndarray:
         """[B, K] float32 heading of each candidate relative to the camera, positive to the right."""
-        return self._words.view(np.float32).reshape(self._grid_shape)[:, self._cols[1]]
+        return self._records()["rel_heading"]
 
     @property
     def nav_rel_elevation(self) -> np.ndarray:
         """[B, K] float32 elevation of each candidate relative to the camera."""
-        return self._words.view(np.float32).reshape(self._grid_shape)[:, self._cols[2]]
+        return self._records()["rel_elevation"]
 
     @property
     def nav_rel_distance(self) -> np.ndarray:
         """[B, K] float32 3-D distance to each candidate."""
-        return self._words.view(np.float32).reshape(self._grid_shape)[:, self._cols[3]]
+        return self._records()["rel_distance"]
 
     @property
     def nav_mask(self) -> np.ndarray:
         """[B, K] bool, True for the ``nav_count`` real entries."""
-        return self._words.view(np.bool_).reshape(self._byte_shape)[:, self._mask_cols]
+        return self._records()["mask"]
 
     # --- stepping -------------------------------------------------------------------------
 
@@ -385,7 +387,7 @@ class BatchSimulator:
         # One unsigned comparison rejects both negative and too-large indices.
         if np.count_nonzero(index.view(np.uint64) >= self._count_u):
             self._raise_bad_index(index)
-        target = self._words[self._target_base + index]  # the target viewpoint's first table row
+        target = self._view_target[self._target_row + index]  # the target viewpoint's first table row
         sign = np.sign(a)
         view = self._view_after[self.view_index, sign[:, 1], sign[:, 2]]
         self._step += 1
