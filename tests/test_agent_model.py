@@ -117,7 +117,7 @@ def test_vocab_encoding_reverses_and_pads():
 
 def test_config_chain_overrides_and_errors(tmp_path):
     cpu = load_config("cpu_default")
-    assert cpu["name"] == "cpu_default" and cpu["advisor"] == "verbal_hard" and cpu["hidden_size"] == 64
+    assert cpu["name"] == "cpu_default" and cpu["advisor"] == "verbal_hard" and cpu["hidden_size"] == 256
     hard = load_config("verbal_hard", {"n_iters": 7, "seed": None})
     assert hard["n_iters"] == 7 and hard["seed"] == 1 and hard["max_ask_budget"] == 20
     assert load_config("verbal_easy")["advisor"] == "verbal_easy"

@@ -38,7 +38,7 @@ QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_
                  batch_size=16, eval_seeds=2, val_max_tasks=30)
 FULL = DemoSize(houses=16, task_scale=0.08, mp_eval_size=100, mp_cap=400, train_iters=600, mp_train_iters=300,
                 batch_size=32, eval_seeds=5, val_max_tasks=60)
-FEATURE_DIM = 64  # the cpu_default config's img_feature_size
+FEATURE_DIM = 256  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
 MP_TYPES = ("explicit", "implicit", "noroom")
 EVAL_SPLITS = ("test_seen", "test_unseen")
