@@ -28,6 +28,28 @@ _TYPES: dict[str, Check] = {
     "number": lambda x: type(x) in (int, float),
     "boolean": lambda x: type(x) is bool,
 }
+# The keyword group that constrains instances of each type (``minimum`` applies to integers too).
+_GROUP_OF_TYPE = {"object": "object", "array": "array", "string": "string", "integer": "number", "number": "number"}
+
+
+def _all_of(checks: list[Check]) -> Check:
+    if len(checks) == 1:
+        return checks[0]
+    first, *rest = checks
+    if len(rest) == 1:
+        second = rest[0]
+        return lambda x: first(x) and second(x)
+    return lambda x: all(c(x) for c in checks)
+
+
+def _properties(props: tuple[tuple[str, Check], ...]) -> Check:
+    def check(x: dict) -> bool:
+        for key, sub in props:
+            if key in x and not sub(x[key]):
+                return False
+        return True
+
+    return check
 
 
 def compile_schema(schema: dict[str, Any]) -> Check:
@@ -36,31 +58,38 @@ def compile_schema(schema: dict[str, Any]) -> Check:
                                              "minItems", "maxItems", "minLength", "minimum"}
     if unknown:
         raise ValueError(f"schema keyword(s) not supported by the fast checker: {sorted(unknown)}")
-    checks: list[Check] = []
-    if "type" in schema:
-        checks.append(_TYPES[schema["type"]])
+    # Each keyword constrains only instances of one JSON type; it is grouped under that type.
+    by_type: dict[str, list[Check]] = {"object": [], "array": [], "string": [], "number": []}
     if "required" in schema:
-        required = tuple(schema["required"])
-        checks.append(lambda x: type(x) is not dict or all(k in x for k in required))
+        required = frozenset(schema["required"])
+        by_type["object"].append(lambda x: x.keys() >= required)
     if "properties" in schema:
-        props = {k: compile_schema(v) for k, v in schema["properties"].items()}
-        checks.append(lambda x: type(x) is not dict or all(c(x[k]) for k, c in props.items() if k in x))
+        by_type["object"].append(_properties(tuple((k, compile_schema(v)) for k, v in schema["properties"].items())))
     if "dependencies" in schema:
-        deps = {k: tuple(v) for k, v in schema["dependencies"].items()}
-        checks.append(lambda x: type(x) is not dict or all(all(d in x for d in v) for k, v in deps.items() if k in x))
+        deps = tuple((k, frozenset(v)) for k, v in schema["dependencies"].items())
+        by_type["object"].append(lambda x: all(x.keys() >= v for k, v in deps if k in x))
     if "items" in schema:
         item = compile_schema(schema["items"])
-        checks.append(lambda x: type(x) is not list or all(item(v) for v in x))
+        by_type["array"].append(lambda x: all(map(item, x)))
     if "minItems" in schema:
         low = schema["minItems"]
-        checks.append(lambda x: type(x) is not list or len(x) >= low)
+        by_type["array"].append(lambda x: len(x) >= low)
     if "maxItems" in schema:
         high = schema["maxItems"]
-        checks.append(lambda x: type(x) is not list or len(x) <= high)
+        by_type["array"].append(lambda x: len(x) <= high)
     if "minLength" in schema:
         shortest = schema["minLength"]
-        checks.append(lambda x: type(x) is not str or len(x) >= shortest)
+        by_type["string"].append(lambda x: len(x) >= shortest)
     if "minimum" in schema:
         least = schema["minimum"]
-        checks.append(lambda x: type(x) not in (int, float) or x >= least)
-    return lambda x: all(c(x) for c in checks)
+        by_type["number"].append(lambda x: x >= least)
+    if "type" in schema:
+        # The type check runs first, so only the keywords of that type can apply, unguarded.
+        kind = schema["type"]
+        return _all_of([_TYPES[kind], *by_type.get(_GROUP_OF_TYPE.get(kind, ""), [])])
+    guarded: list[Check] = []
+    for name, group in by_type.items():
+        if group:
+            inner, is_type = _all_of(group), _TYPES[name]
+            guarded.append(lambda x, inner=inner, is_type=is_type: not is_type(x) or inner(x))
+    return _all_of(guarded) if guarded else (lambda x: True)
