@@ -136,6 +136,7 @@ class NavTables:
     # One ``record_dtype(K)`` record per view-table row, stored as opaque void records: numpy
     # gathers those many times faster than structured ones, and a gathered batch is viewed back.
     view_record: np.ndarray  # [N * 36] void records
+    view_record_dtype: np.dtype  # record_dtype(K)
     view_count: np.ndarray  # [N * 36]
     # Row r * K + k: candidate k's global row * 36 (the start of its views in the table), -1 padded.
     view_target: np.ndarray  # [N * 36 * K] int32
@@ -192,6 +193,7 @@ class NavTables:
             included=np.concatenate([graphs[s].included for s in scans]),
             K=k,
             view_record=record.view(np.dtype((np.void, record.dtype.itemsize))),
+            view_record_dtype=record.dtype,
             view_count=view_count.ravel(),
             view_target=target.ravel(),
             view_viewpoint=np.ascontiguousarray(flat_ix[:, 0]),
@@ -294,7 +296,6 @@ class BatchSimulator:
         t = self.tables
         self.scan_ix = t.scan_of[global_ix]
         self.scan_base = t.scan_offset[self.scan_ix]
-        self._record_dtype = record_dtype(t.K)
         self._action_shape = (len(global_ix), 3)
         self._view_record, self._view_count_u, self._view_after = t.view_record, t.view_count.view(np.uint64), t.view_after
         self._view_target, self._view_viewpoint = t.view_target, t.view_viewpoint
@@ -312,7 +313,7 @@ class BatchSimulator:
     def _records(self) -> np.ndarray:
         """The navigable records of the current rows, ``record_dtype(K)`` (gathered once per step)."""
         if self._record is None:
-            self._record = self._view_record[self._row].view(self._record_dtype)
+            self._record = self._view_record[self._row].view(self.tables.view_record_dtype)
         return self._record
 
     @property
