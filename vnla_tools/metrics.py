@@ -140,7 +140,7 @@ def _last_arrival(hit: np.ndarray) -> int:
     return int(misses[-1] + 1) if len(misses) else 0
 
 
-def _ordered_completion(hit: np.ndarray) -> list[int]:
+def ordered_completion_steps(hit: np.ndarray) -> list[int]:
     """Completion step of each subtask done in priority order (greedy earliest), MultiON-style.
 
     Subtask k < N-1 completes at the first step >= the previous completion with a goal within r;
@@ -286,7 +286,7 @@ def _score_row(
         rec["first_room_success"] = _room_ok(rooms, regions, first_t, goal_rooms[0], goal_regions[0], opts)
         rec["second_room_success"] = _room_ok(rooms, regions, last, goal_rooms[-1], goal_regions[-1], opts)
 
-    completion = _ordered_completion(hit)
+    completion = ordered_completion_steps(hit)
     in_order = len(completion) == n_sub
     if task_type in ORIGINAL_TYPES:
         task_success = rec["success"]

@@ -24,6 +24,7 @@ import numpy as np
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.metrics import ordered_completion_steps
 
 MP_TOKENS = ("first", "then")
 _MP_FOLDER = re.compile(r"^(explicit|implicit|noroom)(_([3-9]|[1-9][0-9]+))?$")
@@ -96,23 +97,8 @@ def selection_score(metrics: dict[str, Any]) -> float:
 def ordered_completion(goal_dists: Sequence[Sequence[float]], radius: float) -> list[int]:
     """Step at which each subtask was completed in priority order, -1 where it was not.
 
-    ``goal_dists`` [S][T+1]: distance from p_t to subtask s's nearest goal. Subtask k < S-1 is
-    completed at the first step, no earlier than the previous completion, within ``radius`` of
-    its goals; the last one at T if the agent stops within ``radius`` and its final stretch within
-    ``radius`` began no earlier than the previous completion (the metrics' ``progress`` rule).
+    ``goal_dists`` [S][T+1]: distance from p_t to subtask s's nearest goal. The rule is the
+    metrics' ``progress`` rule, :func:`vnla_tools.metrics.ordered_completion_steps`.
     """
-    hit = np.asarray(goal_dists, dtype=np.float64) <= radius
-    n, length = hit.shape
-    out = [-1] * n
-    t_prev = 0
-    for k in range(n - 1):
-        later = np.flatnonzero(hit[k, t_prev:])
-        if not len(later):
-            return out
-        t_prev += int(later[0])
-        out[k] = t_prev
-    misses = np.flatnonzero(~hit[n - 1])
-    arrival = int(misses[-1] + 1) if len(misses) else 0
-    if hit[n - 1, length - 1] and arrival >= t_prev:
-        out[n - 1] = length - 1
-    return out
+    done = ordered_completion_steps(np.asarray(goal_dists, dtype=np.float64) <= radius)
+    return done + [-1] * (len(goal_dists) - len(done))
