@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -11,6 +12,7 @@ import click
 from vnla_tools import __version__
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot, resolve_data_root
+from vnla_tools.threads import apply_thread_policy, limit_torch, resolve_threads
 
 
 def data_option(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -22,6 +24,27 @@ def data_option(func: Callable[..., Any]) -> Callable[..., Any]:
         default=None,
         help="Data root (default: $VNLA_DATA_DIR, $PT_DATA_DIR, ./data, else the embedded default world).",
     )(func)
+
+
+def threads_option(uses_torch: bool = False) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--threads T``: the thread policy (``vnla_tools.threads``), applied before the command runs."""
+
+    def decorate(func: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(func)
+        def run(*args: Any, threads: int | None, **kwargs: Any) -> Any:
+            count = resolve_threads(threads)
+            apply_thread_policy(count)
+            if uses_torch:
+                limit_torch(count)
+            return func(*args, **kwargs)
+
+        return click.option(
+            "--threads", type=click.IntRange(min=1), default=None,
+            help="CPU threads for torch and the BLAS/OpenMP pools [default: $VNLA_THREADS, else $OMP_NUM_THREADS, "
+                 "else 1; see docs/agent.md].",
+        )(run)
+
+    return decorate
 
 
 def root_of(data: Path | None) -> DataRoot:
@@ -43,6 +66,7 @@ def vnla() -> None:
 
 
 @vnla.command("build-com")
+@threads_option()
 @data_option
 @click.option("--variant", type=click.Choice(["com", "ro", "ws"]), default="com", show_default=True,
               help="com: object co-occurrence; ro: objects + 31 room types; ws: GloVe word similarity.")
@@ -90,6 +114,7 @@ def build_com_command(data: Path | None, variant: str, norm: str, split: str, ou
 
 
 @vnla.command("gen-tasks")
+@threads_option()
 @data_option
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed (each house derives its own from it).")
 @click.option("--kinds", default="asknav,noroom", show_default=True, help="Comma-separated: asknav, noroom.")
@@ -124,6 +149,7 @@ def gen_tasks_command(data: Path | None, seed: int, kinds: str, workers: int | N
 
 
 @vnla.command("gen-mp")
+@threads_option()
 @data_option
 @click.option("--type", "task_type", type=click.Choice(["explicit", "implicit", "noroom"]), default="implicit",
               show_default=True, help="Multi-priority dataset to generate (noroom = explicit over NoRoom tasks).")
@@ -172,6 +198,7 @@ def gen_mp_command(data: Path | None, task_type: str, subtasks: int, seed: int, 
 
 
 @vnla.command("make-world")
+@threads_option()
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("world"), show_default=True,
               help="Data root to write (must be absent or empty unless --overwrite).")
 @click.option("--houses", type=int, default=90, show_default=True, help="Number of houses (scans).")
@@ -194,6 +221,7 @@ def make_world_command(out: Path, houses: int, seed: int, feature_dim: int, over
 
 
 @vnla.command("info")
+@threads_option()
 @data_option
 def info_command(data: Path | None) -> None:
     """Summarise a data root: scans per split, viewpoints, edges, regions by room label, objects, task files."""
@@ -203,6 +231,7 @@ def info_command(data: Path | None) -> None:
 
 
 @vnla.command("validate")
+@threads_option()
 @data_option
 def validate_command(data: Path | None) -> None:
     """Read everything in a data root; print each problem with its location; exit 1 if there is any."""
@@ -219,6 +248,7 @@ def validate_command(data: Path | None) -> None:
 
 
 @vnla.command("check-sim")
+@threads_option()
 @click.argument("traces", type=click.Path(dir_okay=False, path_type=Path))
 @data_option
 def check_sim(traces: Path, data: Path | None) -> None:
@@ -236,6 +266,7 @@ def check_sim(traces: Path, data: Path | None) -> None:
 
 
 @vnla.command("report")
+@threads_option()
 @click.option("--runs", "runs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help="Run folder, or a folder of runs (repeatable; default ./runs).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"), show_default=True,
@@ -261,6 +292,7 @@ def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius:
 
 
 @vnla.command("train")
+@threads_option(uses_torch=True)
 @data_option
 @click.option("--config", "config_name", default=None, metavar="NAME|FILE",
               help="Config name in data_specs/configs (verbal_hard, verbal_easy, noroom, cpu_default) or a JSON file "
@@ -272,17 +304,12 @@ def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius:
 @click.option("--seed", type=int, default=None, help="Seed (overrides the config's seed).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--force", is_flag=True, help="Start over even if --out already holds a run.")
-@click.option("--threads", type=int, default=1, show_default=True,
-              help="CPU threads for torch (1 is fastest for the small CPU preset on a busy machine).")
 def train_command(data: Path | None, config_name: str | None, out: Path | None, device: str, iters: int | None,
-                  seed: int | None, resume: bool, force: bool, threads: int) -> None:
+                  seed: int | None, resume: bool, force: bool) -> None:
     """Train VNLA's agent (imitation learning with indirect intervention); torchrun gives DistributedDataParallel."""
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.trainer import train
 
-    import torch
-
-    torch.set_num_threads(threads)
     config = load_config(config_name, {"n_iters": iters, "seed": seed})
     run_dir = out or Path("runs") / config["name"]
     summary = train(config, root_of(data), run_dir, device=device, resume=resume, force=force, n_iters=iters)
@@ -291,6 +318,7 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
 
 
 @vnla.command("evaluate")
+@threads_option(uses_torch=True)
 @data_option
 @click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Run folder of `vnla train` (its config and checkpoints); not needed for teacher / random-walk.")
@@ -312,14 +340,10 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
               help="Episode length: eval = mean + 1.95 SEM of the train split per key (VNLA), train = the task's own "
                    "trajectories, max = max_episode_length.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
-@click.option("--threads", type=int, default=1, show_default=True, help="CPU threads for torch.")
 def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seeds: int, policy: str,
                      ask_policy: str | None, tasks_file: Path | None, checkpoint: str | None, config_name: str | None,
-                     time_budget: str, out: Path | None, device: str, threads: int) -> None:
+                     time_budget: str, out: Path | None, device: str) -> None:
     """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
-    import torch
-
-    torch.set_num_threads(threads)
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, run_config
 
@@ -336,6 +360,7 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
 
 
 @vnla.command("demo")
+@threads_option(uses_torch=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("vnla-demo"), show_default=True,
               help="Folder for the demo's data/, runs/ and reports/ (must not hold a demo already).")
 @click.option("--quick", is_flag=True, help="Smaller world, datasets and training (minutes instead of half an hour).")
