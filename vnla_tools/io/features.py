@@ -7,6 +7,12 @@ Two backings share one interface (:class:`FeatureStore`):
   fixed-seed picks from a noise bank; on read ``feature = weights @ L + room_scale * R[room] +
   noise_scale * (sum of the picked bank rows) / sqrt(picks)``, with random matrices ``L`` [289, dim],
   ``R`` [31, dim] and the bank [N, dim] drawn from the store's projection seed and ``dim``.
+  Stores of format version 2 add each house's own appearance (``APPEARANCE_KEYS``, scales in the
+  manifest): ``house_style * weights @ S_h`` (how the house's objects look), ``region_style * G_h[region]``
+  (each room's decoration) and ``viewpoint_texture * T_h[viewpoint]``, with ``S_h`` [289, dim],
+  ``G_h`` [regions, dim], ``T_h`` [viewpoints, dim] drawn per house from the projection seed. What is
+  house-specific can be memorised in seen houses and is new in unseen ones, as with real images.
+  Version-1 stores (no ``appearance`` key) read exactly as before.
 - **real** (``img_features/ResNet-152-imagenet.tsv``, formats.md §6): base64 float32 36 x 2048 per
   viewpoint, converted once to ``ResNet-152-imagenet.npy`` (memory-mapped) plus a key list beside it.
 
@@ -38,6 +44,9 @@ SYNTHETIC_DIR = "synthetic"
 MANIFEST = "manifest.json"
 SYNTHETIC_FORMAT = "vnla-synthetic-view-contents"
 SYNTHETIC_ARRAYS = ("view_indptr", "view_labels", "view_weights", "view_room", "view_noise")
+REGION_ARRAY = "view_region"  # format version 2: region index (within its house) of each view's viewpoint
+APPEARANCE_KEYS = ("house_style", "region_style", "viewpoint_texture")
+_APPEARANCE_STREAM = 2  # seed-sequence entry of the per-house appearance draws
 TSV_FIELDS = ("scanId", "viewpointId", "image_w", "image_h", "vfov", "features")
 MANIFEST_KEYS = ("default_dim", "projection_seed", "num_labels", "num_rooms", "noise_bank", "room_scale",
                  "noise_scale", "scans")
@@ -115,8 +124,15 @@ def write_synthetic_store(
     rooms: Sequence[np.ndarray],
     noise: Sequence[np.ndarray],
     manifest: dict,
+    regions: Sequence[np.ndarray] | None = None,
 ) -> None:
-    """Write a synthetic store (one entry per scan in each sequence, rows ``viewpoint * 36 + view``)."""
+    """Write a synthetic store (one entry per scan in each sequence, rows ``viewpoint * 36 + view``).
+
+    ``regions`` (per scan, the region index of each row's viewpoint) is required when ``manifest`` has
+    an ``appearance`` entry (format version 2).
+    """
+    if "appearance" in manifest and regions is None:
+        raise ValueError("a store with an appearance needs the region of every view")
     offsets, total, nnz = [], 0, 0
     pointers = []
     for ptr, count in zip(indptr, viewpoint_counts):
@@ -131,15 +147,19 @@ def write_synthetic_store(
         "view_room": np.concatenate(rooms).astype(np.uint8),
         "view_noise": np.concatenate(noise).astype(np.uint16),
     }
+    names = list(SYNTHETIC_ARRAYS)
+    if regions is not None:
+        arrays[REGION_ARRAY] = np.concatenate(regions).astype(np.uint16)
+        names.append(REGION_ARRAY)
     full = dict(manifest)
     full.update({
         "format": SYNTHETIC_FORMAT,
         "rows": total,
         "scans": [{"scan": s, "offset": o, "viewpoints": int(c)} for s, o, c in zip(scans, offsets, viewpoint_counts)],
     })
-    paths = [folder / f"{name}.npy" for name in SYNTHETIC_ARRAYS] + [folder / MANIFEST]
+    paths = [folder / f"{name}.npy" for name in names] + [folder / MANIFEST]
     with atomic_outputs(paths) as temps:
-        for tmp, name in zip(temps, SYNTHETIC_ARRAYS):
+        for tmp, name in zip(temps, names):
             with open(tmp, "wb") as handle:
                 np.save(handle, arrays[name], allow_pickle=False)
         temps[-1].write_text(dumps_json(full), encoding="utf-8")
@@ -180,6 +200,52 @@ class SyntheticFeatureStore(FeatureStore):
         )
         self.room_scale = float(self.manifest["room_scale"])
         self.noise_scale = float(self.manifest["noise_scale"])
+        self.appearance = self._appearance_scales(path)
+        self.region = np.zeros(0, dtype=np.uint16)  # read only by version-2 stores
+        if self.appearance:
+            file = folder / f"{REGION_ARRAY}.npy"
+            if not file.exists():
+                raise DataError("synthetic feature array missing", path=file)
+            self.region = np.load(file, mmap_mode="r")
+        self.house_offsets = np.array([s["offset"] for s in self.manifest["scans"]], dtype=np.int64)
+        self._house_draws: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _appearance_scales(self, path: Path) -> dict[str, float]:
+        """The per-house appearance scales (empty for a version-1 store)."""
+        if "appearance" not in self.manifest:
+            return {}
+        appearance = self.manifest["appearance"]
+        if not isinstance(appearance, dict) or any(k not in appearance for k in APPEARANCE_KEYS):
+            raise DataError(f"appearance needs {', '.join(APPEARANCE_KEYS)}", path=path, field="appearance")
+        return {k: float(appearance[k]) for k in APPEARANCE_KEYS}
+
+    def _house_matrices(self, house: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(``S_h`` [289, dim], ``G_h`` [regions, dim], ``T_h`` [viewpoints, dim]) of one house, drawn once."""
+        if house not in self._house_draws:
+            entry = self.manifest["scans"][house]
+            start, count = int(entry["offset"]), int(entry["viewpoints"])
+            regions = int(np.max(self.region[start:start + count * VIEWS], initial=0)) + 1
+            rng = np.random.default_rng([int(self.manifest["projection_seed"]), self.dim, _APPEARANCE_STREAM, house])
+            self._house_draws[house] = (
+                rng.standard_normal((self.num_labels, self.dim), dtype=np.float32),
+                rng.standard_normal((regions, self.dim), dtype=np.float32),
+                rng.standard_normal((count, self.dim), dtype=np.float32),
+            )
+        return self._house_draws[house]
+
+    def _add_appearance(self, out: np.ndarray, rows: np.ndarray, sparse: csr_matrix) -> None:
+        """Add each row's house style, region style and viewpoint texture to ``out`` in place."""
+        house_of = np.searchsorted(self.house_offsets, rows, side="right") - 1
+        scale = self.appearance
+        for house in np.unique(house_of):
+            mine = np.flatnonzero(house_of == house)
+            style, regions, texture = self._house_matrices(int(house))
+            local = rows[mine] - self.house_offsets[house]
+            region = np.asarray(self.region[rows[mine]], dtype=np.int64)
+            extra = np.asarray(sparse[mine] @ style, dtype=np.float32) * np.float32(scale["house_style"])
+            extra += regions[region] * np.float32(scale["region_style"])
+            extra += texture[local // VIEWS] * np.float32(scale["viewpoint_texture"])
+            out[mine] += extra
 
     def _rows(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         uniq, inverse, vp, view = _batch(scans, viewpoint_ix, view_index)
@@ -206,7 +272,8 @@ class SyntheticFeatureStore(FeatureStore):
 
     def features(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         rows = self._rows(scans, viewpoint_ix, view_index)
-        out = np.asarray(self._sparse_labels(rows) @ self.label_proj, dtype=np.float32)
+        sparse = self._sparse_labels(rows)
+        out = np.asarray(sparse @ self.label_proj, dtype=np.float32)
         room = self.room_proj[np.asarray(self.room[rows], dtype=np.int64)]
         room *= np.float32(self.room_scale)
         out += room
@@ -214,6 +281,8 @@ class SyntheticFeatureStore(FeatureStore):
         noise = self.noise_bank[picks].sum(axis=1)
         noise *= np.float32(self.noise_scale / np.sqrt(picks.shape[1]))
         out += noise
+        if self.appearance:
+            self._add_appearance(out, rows, sparse)
         return out
 
     def labels_in_view(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from vnla_tools.tasks.original import generate_original_tasks
 from vnla_tools.world.make import make_world
 from vnla_tools.world.priors import PRIORS_FILE
 
-DEFAULT_WORLD_VERSION = "2"  # bump when the generator changes what it writes
+DEFAULT_WORLD_VERSION = "3"  # bump when the generator changes what it writes
 DEFAULT_HOUSES = 36  # 25 train / 4 val / 7 test scans
 DEFAULT_SEED = 0
 DEFAULT_FEATURE_DIM = 2048

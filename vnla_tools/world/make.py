@@ -38,6 +38,8 @@ NOISE_BANK = 4096
 NOISE_TERMS = 2
 ROOM_SCALE = 0.6
 NOISE_SCALE = 1.0
+# Each house's own look (docs/world.md "Features"): object style, room decoration, viewpoint texture.
+APPEARANCE = {"house_style": 0.8, "region_style": 0.5, "viewpoint_texture": 0.5}
 # Purposes of the seeded generators (each randomness source is its own generator).
 _NAMES, _PLAN, _OBJECTS, _MISSING, _IDS, _NOISE, _SPLIT, _POSES = range(8)
 
@@ -123,10 +125,12 @@ def make_world(
             root.features_dir / SYNTHETIC_DIR, names, [v.count for v in viewpoints],
             [c.indptr for c in contents], [c.labels for c in contents], [c.weights for c in contents],
             [c.room for c in contents], noise,
-            {
+            regions=[np.repeat(v.region, VIEWS) for v in viewpoints],
+            manifest={
                 "default_dim": int(feature_dim), "projection_seed": int(seed), "num_labels": len(priors.labels),
                 "num_rooms": len(priors.letters), "noise_bank": NOISE_BANK, "room_scale": ROOM_SCALE,
                 "noise_scale": NOISE_SCALE, "label_order": "accepted_objects", "room_order": "region_letters",
+                "format_version": 2, "appearance": dict(APPEARANCE),
             },
         )
         write_json(staging / "world_manifest.json", {
