@@ -75,6 +75,7 @@ DEFAULTS: dict[str, Any] = {
     "ask_feedback": "teacher",
     "val_splits": ["val_seen", "val_unseen"],
     "val_max_tasks": 0,  # 0 = every validation task
+    "init_from": None,  # warm start: a run folder or checkpoint whose weights start this run (agent/warm_start.py)
     "com": None,  # COM module settings (issue 7); None = off
     "mp_tasks": None,  # multi-priority task folder <root>/mp/<mp_tasks>/ (explicit, implicit, noroom, explicit_3, ...)
 }

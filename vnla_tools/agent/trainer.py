@@ -37,6 +37,7 @@ from vnla_tools.agent.com_module import com_manifest
 from vnla_tools.agent.multipriority import selection_score
 from vnla_tools.agent.rollout import Rollout, RolloutMode
 from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
+from vnla_tools.agent.warm_start import warm_start
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import write_json, write_text
 from vnla_tools.io.dataroot import DataRoot
@@ -309,6 +310,8 @@ def train(
     trainer.manifest.update(com_manifest(trainer.model))
     if state is not None:
         trainer.load(state)
+    elif config["init_from"] is not None:
+        trainer.manifest.update(warm_start(trainer.model, config, vocab.tokens, Path(config["init_from"])))
     csv_path = run_dir / "metrics.csv"
     fields = list(CSV_FIELDS) + [f"{s}_{k}" for s in config["val_splits"] for k in ("loss", "success", "oracle", "nav_error", "asks")]
     log_rows = [r for r in _csv_rows(csv_path) if int(r["iteration"]) <= trainer.iteration] if resume else []
