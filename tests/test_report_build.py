@@ -95,7 +95,7 @@ def test_original_table_layout_and_values(built) -> None:
     cell = f"{100 * expected['mean']['success_rate']:.2f} ± {100 * expected['std']['success_rate']:.2f}"
     assert cell in md[blocks[1] + 1]
     tex = (out / "tables" / "asknav_test.tex").read_text()
-    assert r"\multicolumn{10}{c}{Seen}" in tex and r"Success Rate (\%)" in tex and r"$\pm$" in tex
+    assert r"\multicolumn{11}{c}{Seen}" in tex and r"Success Rate (\%)" in tex and r"$\pm$" in tex
 
 
 def test_mp_tables_have_metric_rows_and_split_columns(built) -> None:

@@ -271,6 +271,7 @@ def _score_row(
         "oracle_error": float(gd[-1].min()),
         "success": bool(hit[-1, last]),
         "oracle_success": bool(hit[-1].any()),
+        "time_budget": float(row["time_budget"]) if row.get("time_budget") is not None else math.nan,
     }
     if task_type == "asknav":
         if goal_rooms[0] == "" and opts.room_match == "label":
@@ -383,7 +384,7 @@ def _mean(values: pd.Series | np.ndarray) -> float:
 
 def _common(scored: pd.DataFrame) -> dict[str, float]:
     out: dict[str, float] = {"num": int(len(scored))}
-    for key in ("length", "steps", "spl", "ndtw", "sdtw", "progress", "ppl"):
+    for key in ("length", "steps", "time_budget", "spl", "ndtw", "sdtw", "progress", "ppl"):
         out[key] = _mean(scored[key])
     return out
 

@@ -24,6 +24,7 @@ ORIGINAL_COLUMNS: dict[str, list[tuple[str, str, str]]] = {
         ("nav_error", "Navigation Error", "m"),
         ("length", "Length", "m"),
         ("steps", "Steps", ""),
+        ("time_budget", "Time Budget", "steps"),
         ("spl", "SPL", "%"),
         ("ndtw", "nDTW", "%"),
         ("sdtw", "SDTW", "%"),
@@ -50,6 +51,7 @@ MP_ROWS: dict[str, list[tuple[str, str, str]]] = {
         ("second_room_success_rate", "Second Room Success Rate", "%"),
         ("length", "Length", "m"),
         ("steps", "Steps", ""),
+        ("time_budget", "Time Budget", "steps"),
         *_EXTRA_ROWS,
     ],
     "implicit": [
@@ -59,6 +61,8 @@ MP_ROWS: dict[str, list[tuple[str, str, str]]] = {
         ("wrong_order_success_rate", "Wrong-order Success Rate", "%"),
         ("correct_order_actual_steps", "Successful Steps", ""),
         ("successful_step_savings", "Successful Step Savings", ""),
+        ("steps", "Steps", ""),
+        ("time_budget", "Time Budget", "steps"),
         *_EXTRA_ROWS,
     ],
 }
