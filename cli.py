@@ -365,14 +365,16 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
               help="Folder for the demo's data/, runs/ and reports/ (must not hold a demo already).")
 @click.option("--quick", is_flag=True, help="Smaller world, datasets and training (minutes instead of half an hour).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every generated stage.")
-def demo_command(out: Path, quick: bool, seed: int) -> None:
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Trainings run side by side in this many processes (each with --threads threads).")
+def demo_command(out: Path, quick: bool, seed: int, workers: int) -> None:
     """The whole pipeline on a fresh default-style world: make-world, gen-tasks, build-com (all variants),
     gen-mp (all types), train (baseline, COM, explicit and implicit multi-priority), evaluate, report."""
     from vnla_tools.report.demo import run_demo
 
-    result = run_demo(out, quick=quick, seed=seed, echo=lambda line: click.echo(line, err=True))
-    total = sum(result.stage_seconds.values())
-    click.echo(f"demo: {len(result.stage_seconds)} stages in {total / 60:.1f} min; report: {result.report_index}")
+    result = run_demo(out, quick=quick, seed=seed, echo=lambda line: click.echo(line, err=True), workers=workers)
+    click.echo(f"demo: {len(result.stage_seconds)} stages in {result.wall_s / 60:.1f} min "
+               f"(trainings {workers} side by side); report: {result.report_index}")
 
 
 # --- end of commands ---

@@ -7,11 +7,11 @@ from pathlib import Path
 import pytest
 
 from vnla_tools.errors import DataError
-from vnla_tools.report.demo import demo_stages, run_demo
+from vnla_tools.report.demo import _batches, demo_stages, run_demo
 
 
 def test_stages_cover_the_pipeline_in_order(tmp_path: Path) -> None:
-    names = [name for name, _ in demo_stages(tmp_path, quick=True)]
+    names = [stage.name for stage in demo_stages(tmp_path, quick=True)]
     assert names[0].startswith("make-world") and names[1].startswith("gen-tasks") and names[-1] == "report"
     assert [n.split()[1] for n in names if n.startswith("build-com")] == ["com", "ro", "ws"]
     assert [n.split()[1] for n in names if n.startswith("gen-mp")] == ["explicit", "implicit", "noroom"]
@@ -20,7 +20,21 @@ def test_stages_cover_the_pipeline_in_order(tmp_path: Path) -> None:
     first_eval = next(i for i, n in enumerate(names) if n.startswith("evaluate"))
     assert first_eval > names.index(next(n for n in names if n.startswith("train baseline")))
     assert sum("NoRoom MP" in n for n in names) == 2
+    assert sum(n.endswith("asks off") for n in names) == 2
     assert not (tmp_path / "data").exists()  # planning does no work
+
+
+def test_trainings_run_side_by_side_and_travel_to_worker_processes(tmp_path: Path) -> None:
+    import pickle
+
+    stages = demo_stages(tmp_path, quick=False)
+    together = [[s.name.split()[1] for s in batch] for batch in _batches(stages) if len(batch) > 1]
+    assert together == [["baseline", "com"], ["explicit", "implicit"]]
+    for stage in stages:
+        if stage.side_by_side:
+            pickle.dumps(stage.work)  # spawned workers receive the call by pickle
+    explicit = next(s for s in stages if s.name.startswith("train explicit"))
+    assert explicit.work.args[0]["init_from"] == str((tmp_path / "runs" / "baseline").resolve())
 
 
 def test_demo_refuses_an_existing_data_root(tmp_path: Path) -> None:

@@ -8,10 +8,11 @@ thread and 196-346 s with two, same results), while on a quiet machine the gain 
 otherwise; parallel work is done with processes (``gen-tasks --workers``, side-by-side trainings).
 
 Resolution, first match wins: the command's ``--threads``; ``$VNLA_THREADS``; ``$OMP_NUM_THREADS``;
-1. The number is applied to torch's intra-op pool, to torch's inter-op pool (1 unless more threads
-are asked for, and only while torch has not started it), to every BLAS/OpenMP pool already loaded
+1. The number is applied to torch's intra-op pool, to torch's inter-op pool (while torch has not
+started it; the toolkit never uses it), to every BLAS/OpenMP pool already loaded
 (through threadpoolctl), and to the environment variables that libraries loaded later and child
-processes read (``OMP_NUM_THREADS``, ``MKL_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ...).
+processes read (``VNLA_THREADS``, ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS``, ...), so a child
+process that applies the policy again (:func:`apply_inherited_policy`) gets the same number.
 """
 
 from __future__ import annotations
@@ -51,13 +52,20 @@ def _positive(value: int, what: str) -> int:
 def apply_thread_policy(threads: int) -> None:
     """Limit torch, the loaded BLAS/OpenMP pools, later-loaded libraries and child processes to ``threads``."""
     threads = _positive(threads, "threads")
-    for var in POOL_ENV_VARS:
+    for var in (ENV_OVERRIDE, *POOL_ENV_VARS):
         os.environ[var] = str(threads)
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=threads)
     if "torch" in sys.modules:
         limit_torch(threads)
+
+
+def apply_inherited_policy() -> None:
+    """In a worker process: apply the policy its parent set (torch included)."""
+    threads = resolve_threads(None)
+    apply_thread_policy(threads)
+    limit_torch(threads)
 
 
 def limit_torch(threads: int) -> None:

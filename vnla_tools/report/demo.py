@@ -10,13 +10,17 @@ Everything goes under ``out``: ``data/`` (the world and its datasets), ``runs/``
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.threads import apply_inherited_policy
 
 
 @dataclass(frozen=True)
@@ -32,22 +36,21 @@ class DemoSize:
     batch_size: int
     eval_seeds: int
     val_max_tasks: int
+    warm_start: bool  # multi-priority agents start from the trained baseline (init_from)
+    lr: float | None = None  # None: the config's
 
 
 QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_iters=10, mp_train_iters=10,
-                 batch_size=16, eval_seeds=2, val_max_tasks=30)
+                 batch_size=16, eval_seeds=2, val_max_tasks=30, warm_start=True)
 FULL = DemoSize(houses=16, task_scale=0.08, mp_eval_size=100, mp_cap=400, train_iters=600, mp_train_iters=300,
-                batch_size=32, eval_seeds=5, val_max_tasks=60)
+                batch_size=32, eval_seeds=5, val_max_tasks=60, warm_start=True)
 FEATURE_DIM = 256  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
 MP_TYPES = ("explicit", "implicit", "noroom")
 EVAL_SPLITS = ("test_seen", "test_unseen")
-TRAINED = (  # (run name, shipped config)
-    ("baseline", "cpu_default"),
-    ("com", "cpu_com"),
-    ("explicit", "cpu_mp_explicit"),
-    ("implicit", "cpu_mp_implicit"),
-)
+# (run name, shipped config); each group trains side by side, the multi-priority agents from the baseline
+SINGLE_GOAL = (("baseline", "cpu_default"), ("com", "cpu_com"))
+MULTI_PRIORITY = (("explicit", "cpu_mp_explicit"), ("implicit", "cpu_mp_implicit"))
 
 
 @dataclass
@@ -59,10 +62,24 @@ class DemoResult:
     runs: Path
     report_index: Path
     stage_seconds: dict[str, float]
+    wall_s: float  # the whole demo (side-by-side stages overlap, so less than the stages' sum)
 
 
-def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[tuple[str, Callable[[], Any]]]:
-    """The demo's stages in order: (progress name, zero-argument function doing the stage)."""
+@dataclass(frozen=True)
+class Stage:
+    """One step of the demo: a progress name and a zero-argument call of a library function.
+
+    Stages with the same ``side_by_side`` tag that follow each other run at the same time, one
+    process each (``work`` is then a picklable ``functools.partial``).
+    """
+
+    name: str
+    work: Callable[[], Any]
+    side_by_side: str | None = None
+
+
+def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Stage]:
+    """The demo's stages in order (planning only: nothing is run or written)."""
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
     from vnla_tools.agent.trainer import train
@@ -75,65 +92,118 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[tup
     size = QUICK if quick else FULL
     out = Path(out)
     data, runs = out / "data", out / "runs"
-    stages: list[tuple[str, Callable[[], Any]]] = []
     root = DataRoot(data)
-
-    stages.append((f"make-world ({size.houses} houses)",
-                   lambda: make_world(data, houses=size.houses, seed=seed, feature_dim=FEATURE_DIM)))
-    stages.append((f"gen-tasks (asknav, noroom; scale {size.task_scale})",
-                   lambda: generate_original_tasks(root, seed=seed, tasks_per_house=parse_sizes(None, size.task_scale),
-                                                   workers=1, progress=False)))
-    for variant in COM_VARIANTS:
-        stages.append((f"build-com {variant}", lambda v=variant: build_com_files(root, variant=v)))
-    for mp_type in MP_TYPES:
-        options = MpOptions(task_type=mp_type, seed=seed, cap=size.mp_cap, eval_size=size.mp_eval_size)
-        stages.append((f"gen-mp {mp_type}", lambda o=options: generate_mp(root, o, progress=False)))
-
-    def overrides(iters: int) -> dict[str, Any]:
-        every = max(1, iters // 3)  # three validations per run
-        return {"n_iters": iters, "batch_size": size.batch_size, "log_every": every, "save_every": every,
-                "val_max_tasks": size.val_max_tasks, "seed": seed + 1}
-
+    stages = [
+        Stage(f"make-world ({size.houses} houses)",
+              partial(make_world, data, houses=size.houses, seed=seed, feature_dim=FEATURE_DIM)),
+        Stage(f"gen-tasks (asknav, noroom; scale {size.task_scale})",
+              partial(generate_original_tasks, root, seed=seed, tasks_per_house=parse_sizes(None, size.task_scale),
+                      workers=1, progress=False)),
+    ]
+    stages += [Stage(f"build-com {v}", partial(build_com_files, root, variant=v)) for v in COM_VARIANTS]
+    stages += [Stage(f"gen-mp {t}", partial(generate_mp, root, MpOptions(task_type=t, seed=seed, cap=size.mp_cap,
+                                                                          eval_size=size.mp_eval_size), progress=False))
+               for t in MP_TYPES]
     seeds = DEFAULT_SEEDS[: size.eval_seeds]
-    for name, config_name in TRAINED:
-        iters = size.mp_train_iters if config_name.startswith("cpu_mp_") else size.train_iters
-        config = load_config(config_name, overrides(iters))
+
+    def config_of(config_name: str) -> dict[str, Any]:
+        mp = config_name.startswith("cpu_mp_")
+        iters = size.mp_train_iters if mp else size.train_iters
+        every = max(1, iters // 3)  # three validations per run
+        overrides = {"n_iters": iters, "batch_size": size.batch_size, "log_every": every, "save_every": every,
+                     "val_max_tasks": size.val_max_tasks, "seed": seed + 1, "lr": size.lr}
+        if mp and size.warm_start:
+            overrides["init_from"] = str((runs / "baseline").resolve())
+        return load_config(config_name, overrides)
+
+    def evaluations(name: str, config: dict[str, Any]) -> list[Stage]:
+        found = []
         run_dir = runs / name
-        stages.append((f"train {name} ({config_name}, {iters} iterations, batch {size.batch_size})",
-                       lambda c=config, r=run_dir: train(c, root, r, progress=False)))
         for split in EVAL_SPLITS:
-            stages.append((f"evaluate {name} on {split} ({len(seeds)} seeds)",
-                           lambda c=config, r=run_dir, s=split: evaluate(root, c, split=s, seeds=seeds, run_dir=r,
-                                                                         progress=False)))
+            found.append(Stage(f"evaluate {name} on {split} ({len(seeds)} seeds)",
+                               partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir,
+                                       progress=False)))
+            if name == "baseline":  # the same model with asks off: what asking adds
+                found.append(Stage(f"evaluate baseline on {split}, asks off",
+                                   partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir,
+                                           ask_policy="none", out_dir=run_dir / "eval" / f"{split}_no_ask",
+                                           progress=False)))
             if name == "explicit":  # Table 4.4.7: the explicit agent on NoRoom multi-priority tasks
                 tasks = root.mp_dir("noroom") / f"noroom_{split}.json"
-                stages.append((f"evaluate explicit on NoRoom MP {split}",
-                               lambda c=config, r=run_dir, s=split, t=tasks: evaluate(
-                                   root, c, split=s, seeds=seeds, run_dir=r, tasks_file=t,
-                                   out_dir=r / "eval" / f"noroom_mp_{s}", progress=False)))
-    reference_config = load_config("cpu_default", overrides(size.train_iters))
+                found.append(Stage(f"evaluate explicit on NoRoom MP {split}",
+                                   partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir,
+                                           tasks_file=tasks, out_dir=run_dir / "eval" / f"noroom_mp_{split}",
+                                           progress=False)))
+        return found
+
+    for group, trained in enumerate((SINGLE_GOAL, MULTI_PRIORITY)):
+        configs = {name: config_of(config_name) for name, config_name in trained}
+        for name, config_name in trained:
+            config = configs[name]
+            stages.append(Stage(f"train {name} ({config_name}, {config['n_iters']} iterations, batch "
+                                f"{config['batch_size']}{', from baseline' if config['init_from'] else ''})",
+                                partial(train, config, root, runs / name, progress=False), side_by_side=f"train{group}"))
+        for name, _ in trained:
+            stages += evaluations(name, configs[name])
+    reference_config = config_of("cpu_default")
     for policy in ("teacher", "random-walk"):
         for split in EVAL_SPLITS:
-            stages.append((f"evaluate {policy} on {split}",
-                           lambda s=split, p=policy: evaluate(root, reference_config, split=s, seeds=seeds[:1],
-                                                              policy=p, out_dir=runs / p / "eval" / s,
-                                                              progress=False)))
-    stages.append(("report", lambda: build_report([runs], out / "reports", data=data)))
+            stages.append(Stage(f"evaluate {policy} on {split}",
+                                partial(evaluate, root, reference_config, split=split, seeds=seeds[:1], policy=policy,
+                                        out_dir=runs / policy / "eval" / split, progress=False)))
+    stages.append(Stage("report", partial(build_report, [runs], out / "reports", data=data)))
     return stages
 
 
-def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0) -> DemoResult:
-    """Run every stage into ``out`` (which must not already hold a demo's ``data/``)."""
+def _batches(stages: list[Stage]) -> list[list[Stage]]:
+    """Consecutive stages grouped: one list per side-by-side group, one per lone stage."""
+    batches: list[list[Stage]] = []
+    for stage in stages:
+        if stage.side_by_side is not None and batches and batches[-1][0].side_by_side == stage.side_by_side:
+            batches[-1].append(stage)
+        else:
+            batches.append([stage])
+    return batches
+
+
+def _timed(work: Callable[[], Any]) -> float:
+    started = time.perf_counter()
+    work()
+    return time.perf_counter() - started
+
+
+def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0,
+             workers: int = 2) -> DemoResult:
+    """Run every stage into ``out`` (which must not already hold a demo's ``data/``).
+
+    Side-by-side stages (the trainings) run in up to ``workers`` processes, each under this process's
+    thread policy (``vnla_tools.threads``).
+    """
     out = Path(out)
     data = out / "data"
     if data.exists() and any(data.iterdir()):
         raise DataError("demo folder already holds a data root; choose an empty --out", path=data)
     stages = demo_stages(out, quick, seed)
+    number = {id(stage): k for k, stage in enumerate(stages, start=1)}
     timings: dict[str, float] = {}
-    for k, (name, work) in enumerate(stages, start=1):
-        started = time.perf_counter()
-        echo(f"demo [{k}/{len(stages)}] {name} ...")
-        work()
-        timings[name] = time.perf_counter() - started
-        echo(f"demo [{k}/{len(stages)}] {name}: done in {timings[name]:.1f} s")
-    return DemoResult(out, data, out / "runs", out / "reports" / "index.md", timings)
+    started = time.perf_counter()
+
+    def done(stage: Stage, seconds: float) -> None:
+        timings[stage.name] = seconds
+        echo(f"demo [{number[id(stage)]}/{len(stages)}] {stage.name}: done in {seconds:.1f} s")
+
+    for batch in _batches(stages):
+        for stage in batch:
+            echo(f"demo [{number[id(stage)]}/{len(stages)}] {stage.name} ...")
+        if len(batch) == 1 or workers == 1:
+            for stage in batch:
+                done(stage, _timed(stage.work))
+            continue
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(batch)), mp_context=context,
+                                 initializer=apply_inherited_policy) as pool:
+            futures = {pool.submit(_timed, stage.work): stage for stage in batch}
+            for future in as_completed(futures):
+                done(futures[future], future.result())
+    wall = time.perf_counter() - started
+    return DemoResult(out, data, out / "runs", out / "reports" / "index.md", timings, wall)
