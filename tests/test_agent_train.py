@@ -166,3 +166,23 @@ def test_model_evaluation_uses_the_run_and_respects_ask_budget(tiny, tmp_path):
     assert sum(len(r["ask_steps"]) for r in rows) > 0
     with pytest.raises(DataError):
         evaluate(root, config, "test_seen", policy="model", run_dir=None, progress=False)
+
+
+def test_pass_one_without_graph_trains_bit_identically(tiny):
+    """Pass 1 runs without an autograd graph (it only feeds the detached ask head): same weights as with one."""
+    from vnla_tools.agent.data import AgentData
+    from vnla_tools.agent.trainer import Trainer
+
+    root, config_file = tiny
+    config = load_config(config_file)
+    finals = []
+    for no_graph in (False, True):
+        data = AgentData(root, config)
+        data.load_scans(["train"])
+        trainer = Trainer(config, data, data.build_vocab(), torch.device("cpu"))
+        trainer.model.pass1_no_graph = no_graph
+        losses = [trainer.step()["loss"] for _ in range(3)]
+        finals.append((losses, {k: v.clone() for k, v in trainer.model.state_dict().items()}))
+    assert finals[0][0] == finals[1][0]
+    for name, value in finals[0][1].items():
+        assert torch.equal(value, finals[1][1][name]), name

@@ -117,6 +117,7 @@ class VNLAModel(nn.Module):
         self.detach_ask_features = not config["backprop_ask_features"]
         self.detach_softmax = not config["backprop_softmax"]
         self.hidden_size, self.coverage_size = hidden, cov
+        self.pass1_no_graph = True  # False: record pass 1's decoder graph as before (benchmarks/train_speed.py)
 
     def set_generator(self, generator: torch.Generator) -> None:
         """Make every dropout layer draw from ``generator``."""
@@ -148,19 +149,23 @@ class VNLAModel(nn.Module):
         has an ``extra_module`` (e.g. the COM module, with an ``output_size`` attribute), that module
         computes it from ``feature`` in each pass.
         """
-        parts = [self.nav_embedding(prev_action), self.ask_embedding(ask), feature]
-        if self.extra_input_size:
-            parts.append(self.extra_module(feature) if extra is None else extra)
-        x = self.drop(torch.cat(parts, dim=1))
-        h1, c1 = self.lstm(x, (h, c))
-        o = self.drop(h1)
-        ctx_cov = ctx + self.cov_proj(cov)
-        score = torch.bmm(ctx_cov, self.attn_in(o).unsqueeze(2)).squeeze(2)
-        alpha = F.softmax(score.masked_fill(mask, NEG_INF), dim=1)
-        attended = torch.bmm(alpha.unsqueeze(1), ctx_cov).squeeze(1)
-        h_tilde = torch.tanh(self.attn_out(torch.cat([attended, o], dim=1)))
-        logits = self.nav_head(h_tilde).masked_fill(~nav_mask, NEG_INF)
-        soft = F.softmax(logits, dim=1)
+        # Pass 1 feeds only the ask head, whose input is detached: no gradient can reach the decoder
+        # from it, so it builds no autograd graph there (same values, less work).
+        graph = torch.is_grad_enabled() and not (budget is not None and self.detach_ask_features and self.pass1_no_graph)
+        with torch.set_grad_enabled(graph):
+            parts = [self.nav_embedding(prev_action), self.ask_embedding(ask), feature]
+            if self.extra_input_size:
+                parts.append(self.extra_module(feature) if extra is None else extra)
+            x = self.drop(torch.cat(parts, dim=1))
+            h1, c1 = self.lstm(x, (h, c))
+            o = self.drop(h1)
+            ctx_cov = ctx + self.cov_proj(cov)
+            score = torch.bmm(ctx_cov, self.attn_in(o).unsqueeze(2)).squeeze(2)
+            alpha = F.softmax(score.masked_fill(mask, NEG_INF), dim=1)
+            attended = torch.bmm(alpha.unsqueeze(1), ctx_cov).squeeze(1)
+            h_tilde = torch.tanh(self.attn_out(torch.cat([attended, o], dim=1)))
+            logits = self.nav_head(h_tilde).masked_fill(~nav_mask, NEG_INF)
+            soft = F.softmax(logits, dim=1)
         ask_logits = None
         new_cov = None
         if budget is not None:
