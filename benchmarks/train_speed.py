@@ -70,14 +70,16 @@ def main() -> None:
     rollout_module._masked_ce = clock.wrap(rollout_module._masked_ce)
     trainer.step()  # warm-up
     reference = total = inside = 0.0  # seconds: reference path; current path; current path inside the model
+    cpu = {False: 0.0, True: 0.0}  # CPU seconds of each path (less sensitive to other jobs than wall time)
     for block in range(0, args.iters, 5):  # alternate blocks of 5 so machine load hits both alike
         n = min(5, args.iters - block)
         for no_graph in (False, True):
             model.pass1_no_graph = no_graph
-            before, start = clock.seconds, time.perf_counter()
+            before, start, cpu_start = clock.seconds, time.perf_counter(), time.process_time()
             for _ in range(n):
                 trainer.step()
             elapsed = time.perf_counter() - start
+            cpu[no_graph] += time.process_time() - cpu_start
             if no_graph:
                 total += elapsed
                 inside += clock.seconds - before
@@ -91,7 +93,8 @@ def main() -> None:
     print(f"model forward/backward/optimizer: {clock.seconds / args.iters * 1000:.1f} ms per iteration")
     print(f"fraction outside the model (env, oracles, features): {outside:.3f}  (target < 0.20: {'met' if outside < 0.2 else 'NOT met'})")
     print(f"reference path (pass 1 records its graph): {reference / args.iters * 1000:.1f} ms per iteration; "
-          f"now {total / args.iters * 1000:.1f} ms: {reference / total:.2f}x faster")
+          f"now {total / args.iters * 1000:.1f} ms: {reference / total:.2f}x faster (wall); CPU "
+          f"{cpu[False] / args.iters * 1000:.1f} -> {cpu[True] / args.iters * 1000:.1f} ms: {cpu[False] / cpu[True]:.2f}x")
 
 
 if __name__ == "__main__":
