@@ -42,7 +42,7 @@ class DemoSize:
 
 QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_iters=10, mp_train_iters=10,
                  batch_size=16, eval_seeds=2, val_max_tasks=30, warm_start=True)
-FULL = DemoSize(houses=16, task_scale=0.08, mp_eval_size=100, mp_cap=400, train_iters=600, mp_train_iters=300,
+FULL = DemoSize(houses=20, task_scale=0.1, mp_eval_size=100, mp_cap=400, train_iters=1200, mp_train_iters=900,
                 batch_size=32, eval_seeds=5, val_max_tasks=60, warm_start=True)
 FEATURE_DIM = 256  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
