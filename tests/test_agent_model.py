@@ -134,3 +134,48 @@ def test_config_chain_overrides_and_errors(tmp_path):
         load_config(bad)
     with pytest.raises(DataError, match="unknown config"):
         load_config("no_such_config")
+
+
+def test_lstm_ask_head_starts_from_the_decoder_state():
+    model = build_model(tiny_config(mp_ask_head="lstm"), 7, 1, torch.device("cpu")).eval()
+    ask_in = 2 * 12 + D + 6 + 3
+    assert model.ask_lstm.input_size == ask_in and model.ask_lstm.hidden_size == 12 and model.ask_head.in_features == 12
+    ids = torch.tensor([[5, 4, 2], [6, 2, 0], [4, 5, 2]])
+    ctx, mask = model.encode(ids, torch.tensor([3, 2, 3]))
+    feat = torch.randn(B, D, generator=torch.Generator().manual_seed(0))
+    cov = torch.zeros(B, 3, 5)
+    allowed = torch.ones(B, 6, dtype=torch.bool)
+    h = torch.randn(B, 12, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    c = torch.randn(B, 12, generator=torch.Generator().manual_seed(2))
+    a, q, budget = torch.full((B,), 6), torch.full((B,), 2), torch.tensor([2, 0, 1])
+    out = model.decode(a, q, feat, h, c, ctx, mask, cov, allowed, budget=budget)
+    assert out.ask_logits[1, 1] == float("-inf") and torch.isfinite(out.ask_logits[0]).all()
+    # the head's LSTM step is initialised with (h, c): the same input from a zero state differs
+    zero = model.decode(a, q, feat, torch.zeros(B, 12), torch.zeros(B, 12), ctx, mask, cov, allowed, budget=budget)
+    assert not torch.allclose(out.ask_logits[0], zero.ask_logits[0])
+    # only the input is detached: the ask loss reaches the decoder state through h
+    out.ask_logits[0].sum().backward()
+    assert h.grad is not None and h.grad.abs().sum() > 0
+    assert model.ask_lstm.weight_ih.grad is not None
+
+
+def test_ask_loss_on_probabilities_is_cross_entropy_over_softmax_outputs():
+    import math
+
+    from vnla_tools.agent.model import ask_loss_scores
+    from vnla_tools.agent.rollout import _masked_ce
+
+    logits = torch.tensor([[2.0, -1.0], [0.5, float("-inf")], [-0.3, 0.7], [1.0, 1.0]])
+    target = torch.tensor([1, 0, 0, -1])  # the last item's target is <ignore>
+    expected = []
+    for row, t in zip(logits.tolist(), target.tolist()):
+        if t < 0:
+            continue
+        exps = [math.exp(v) for v in row]
+        probs = [e / sum(exps) for e in exps]  # the head's softmax ...
+        expected.append(-math.log(math.exp(probs[t]) / sum(math.exp(p) for p in probs)))  # ... fed to CE as logits
+    got = _masked_ce(ask_loss_scores(logits, True), target)
+    assert float(got) == pytest.approx(sum(expected) / len(expected), rel=1e-6)
+    plain = _masked_ce(ask_loss_scores(logits, False), target)
+    assert float(plain) == pytest.approx(float(torch.nn.functional.cross_entropy(logits[:3], target[:3])))
+    assert float(got) != pytest.approx(float(plain))

@@ -161,3 +161,20 @@ def test_mp_agent_trains_with_first_goal_class_and_selects_on_task_success(root,
     assert log["val_seen_success"].between(0, 1).all()
     metrics, _ = evaluate(root, config, split="test_unseen", seeds=[123], run_dir=run, out_dir=tmp_path / "ev", progress=False)
     assert metrics["task_type"] == "explicit" and 0.0 <= metrics["first_success_rate"] <= 1.0
+
+
+@pytest.mark.parametrize("name, task_type", [("cpu_mp_explicit_seed", "explicit"), ("cpu_mp_implicit_seed", "implicit")])
+def test_teacher_completes_every_task_under_the_seed_configs(root, tmp_path, name, task_type):
+    sizes = {k: v for k, v in TINY_CONFIG.items() if k != "base"}
+    config = load_config(name, sizes)
+    assert (config["first_goal"], config["mp_ask_head"], config["mp_lookahead"]) == ("compat", "lstm", "compat")
+    assert config["ask_loss_on_probabilities"] is True and config["max_episode_length"] == 60
+    for ask in ("none", "teacher"):
+        out = tmp_path / f"{name}_{ask}"
+        metrics, _ = evaluate(root, config, split="test_seen", seeds=[123], policy="teacher", ask_policy=ask,
+                              out_dir=out, time_budget="max", progress=False)
+        assert metrics["task_type"] == task_type and metrics["num"] > 0
+        if ask == "none":
+            assert metrics["task_success_rate"] == metrics["first_success_rate"] == 1.0
+        episodes = pd.read_parquet(out / "episodes.parquet")
+        assert not episodes["actions"].apply(lambda a: FIRST_GOAL in list(a)).any()  # compat: no marker step

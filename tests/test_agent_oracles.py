@@ -188,3 +188,25 @@ def test_request_help_prefixes_subgoal_and_spends_budget():
     assert batch.force(np.array([LEFT])).tolist() == [FORWARD]
     batch.request_help(np.array([True]))
     assert batch.instructions[0].endswith(". find it .") and batch.instructions[0].count(".") == 2
+
+
+def test_lookahead_compat_switches_the_agents_subtask_at_the_request():
+    """Start v3, first goal v4, second v6: the look-ahead crosses v4 while the agent stays at v3."""
+    from vnla_tools.agent.env import EnvSettings, EpisodeBatch
+
+    for mode, expected in (("copy", 0), ("compat", 1)):
+        graph = corridor_graph()
+        sim = BatchSimulator({"corridor": graph})
+        task = AgentTask("1_0", "corridor", "v3", 0.0, "find it .", (("v4",), ("v6",)), (10,), ("a", "b"), "explicit")
+        batch = EpisodeBatch(sim, ConstantFeatures(), [task], np.array([10]), EnvSettings(mp_lookahead=mode),
+                             np.random.default_rng(0))
+        batch.request_help(np.array([True]))
+        assert batch.sim.viewpoint_ix.tolist() == [3]  # the agent has not moved
+        assert batch.subtask.tolist() == [expected]
+        assert batch.current_goals()[0, 0] == graph.ix("v6" if expected else "v4")
+        # a look-ahead that does not reach the first goal leaves the subtask alone in both modes
+        far = AgentTask("2_0", "corridor", "v0", 0.0, "find it .", (("v6",), ("v7",)), (10,), ("a", "b"), "explicit")
+        batch = EpisodeBatch(BatchSimulator({"corridor": graph}), ConstantFeatures(), [far], np.array([10]),
+                             EnvSettings(mp_lookahead=mode), np.random.default_rng(0))
+        batch.request_help(np.array([True]))
+        assert batch.subtask.tolist() == [0]

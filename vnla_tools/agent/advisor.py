@@ -1,8 +1,10 @@
 """The advisor's look-ahead (oracles.md §2, §6): up to k teacher actions from the agent's pose.
 
 The look-ahead runs on a private copy of the asking episodes' simulator state, so the agent's
-own state (pose, subtask) never changes (the multi-priority code's quirk of switching the
-agent's subtask during the look-ahead is not reproduced).
+pose never changes. :func:`lookahead` also returns the subtask the look-ahead ended on; the
+environment hands it to the agent only under ``mp_lookahead: compat`` (the multi-priority code,
+whose look-ahead edits the agent's own observation, so passing a goal switches the agent's
+subtask before the agent gets there).
 """
 
 from __future__ import annotations
@@ -35,7 +37,23 @@ def advise(
     k: int = 4,
     first_goal: str = "intent",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Advisor agent actions [B, k] (``<ignore>`` padded) and their counts [B] for the ``rows`` mask.
+    """Advisor agent actions [B, k] (``<ignore>`` padded) and their counts [B] for the ``rows`` mask
+    (:func:`lookahead` without the final subtasks)."""
+    actions, lengths, _ = lookahead(sim, goals, subtask, n_subtasks, rows, k, first_goal)
+    return actions, lengths
+
+
+def lookahead(
+    sim: BatchSimulator,
+    goals: np.ndarray,
+    subtask: np.ndarray,
+    n_subtasks: np.ndarray,
+    rows: np.ndarray,
+    k: int = 4,
+    first_goal: str = "intent",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Advisor actions [B, k], their counts [B] and the subtask [B] each look-ahead ended on
+    (``subtask`` itself outside ``rows``).
 
     Repeats k times: teacher action -> mapped agent action appended -> executed. A stop appends
     ``<end>`` and ends the look-ahead; a stop on a goal of a non-final subtask appends the marker
@@ -45,9 +63,10 @@ def advise(
     b = len(subtask)
     out = np.full((b, k), IGNORE, dtype=np.int64)
     lengths = np.zeros(b, dtype=np.int64)
+    final = np.asarray(subtask).copy()
     idx = np.flatnonzero(np.asarray(rows, bool))
     if not len(idx):
-        return out, lengths
+        return out, lengths, final
     look = sim.select(idx)
     goal_sets = goals[idx]
     sub = subtask[idx].copy()
@@ -70,4 +89,5 @@ def advise(
         look.make_actions(triples)
         if not active.any():
             break
-    return out, lengths
+    final[idx] = sub
+    return out, lengths, final

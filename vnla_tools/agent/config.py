@@ -39,6 +39,7 @@ DEFAULTS: dict[str, Any] = {
     "verbal_easy_empty": "drop",  # drop | keep (compat: empty <ignore> phrases kept)
     "ended_agents": "step",  # step (original) | freeze
     "first_goal": "intent",  # intent | compat (multi-priority <first_goal> handling, oracles.md §6)
+    "mp_lookahead": "copy",  # copy | compat (the MP code: a look-ahead passing a goal switches the agent's subtask)
     "sem_single": "mean",  # evaluation time budget of a key with a single training trajectory
     # asking teacher
     "deviate_threshold": 8.0,
@@ -58,6 +59,8 @@ DEFAULTS: dict[str, Any] = {
     "ask_hidden_size": 512,
     "backprop_softmax": 1,
     "backprop_ask_features": 0,
+    "mp_ask_head": "mlp",  # mlp (VNLA) | lstm (the MP code's LSTM ask head, model_training.md §3)
+    "ask_loss_on_probabilities": False,  # True: the MP code's ask loss, cross-entropy over softmax outputs
     "nav_classes": [0, 1, 2, 3, 4, 5],  # agent actions the nav head predicts; MP: append 8 (<first_goal>)
     "extra_input_size": 0,  # size of an extra decoder input vector per step (COM module hook)
     # training
@@ -87,6 +90,9 @@ CHOICES: dict[str, tuple[Any, ...]] = {
     "verbal_easy_empty": ("drop", "keep"),
     "ended_agents": ("step", "freeze"),
     "first_goal": ("intent", "compat"),
+    "mp_lookahead": ("copy", "compat"),
+    "mp_ask_head": ("mlp", "lstm"),
+    "ask_loss_on_probabilities": (False, True),
     "ask_rules": ("all", "rule_a_e", "rule_b_d"),
     "ask_baseline": ("teacher", "none", "first", "random"),
     "nav_feedback": ("sample", "argmax", "teacher"),

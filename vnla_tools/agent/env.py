@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from vnla_tools.agent.advisor import advise, sim_to_agent
+from vnla_tools.agent.advisor import lookahead, sim_to_agent
 from vnla_tools.agent.ask_teacher import AskThresholds, ask_teacher
 from vnla_tools.agent.tasks import AgentTask, help_budgets
 from vnla_tools.agent.verbalize import verbalize
@@ -38,6 +38,7 @@ class EnvSettings:
     compat_phrases: bool = False
     ended_agents: str = "step"
     first_goal: str = "intent"
+    mp_lookahead: str = "copy"
     ask_rules: str = "all"
     thresholds: AskThresholds = field(default_factory=AskThresholds)
 
@@ -53,6 +54,7 @@ class EnvSettings:
             compat_phrases=compat,
             ended_agents=config["ended_agents"],
             first_goal=config["first_goal"],
+            mp_lookahead=config["mp_lookahead"],
             ask_rules=config["ask_rules"],
             thresholds=AskThresholds(config["deviate_threshold"], config["uncertain_threshold"], config["unmoved_threshold"]),
         )
@@ -204,13 +206,19 @@ class EpisodeBatch:
     def request_help(self, asked: np.ndarray, reasons: Sequence[str] | None = None) -> np.ndarray:
         """Serve help requests: advisor look-ahead, subgoal prefixed to the end-goal, budget −1.
 
+        With ``mp_lookahead: compat`` an asking episode takes over the subtask its look-ahead ended
+        on (the multi-priority code's look-ahead switches the agent's goals when it passes a goal).
         Returns the rows whose instruction changed (to re-encode).
         """
         asked = np.asarray(asked, bool) & ~self.ended
         rows = np.flatnonzero(asked)
         if not len(rows):
             return rows
-        actions, lengths = advise(self.sim, self.goals, self.subtask, self.n_subtasks, asked, self.settings.n_subgoal_steps, self.settings.first_goal)
+        actions, lengths, final = lookahead(self.sim, self.goals, self.subtask, self.n_subtasks, asked,
+                                            self.settings.n_subgoal_steps, self.settings.first_goal)
+        if self.settings.mp_lookahead == "compat" and (final != self.subtask).any():
+            self.subtask = final
+            self._current_goals = self.goals[self.rows, self.subtask]
         self.advice[rows] = actions[rows]
         self.advice_len[rows] = lengths[rows]
         self.advice_pos[rows] = 0

@@ -4,6 +4,12 @@ All sizes come from the config. ``nav_classes`` lists the agent actions the navi
 predicts (6 for VNLA; append ``<first_goal>`` for multi-priority agents). ``extra_input_size``
 adds a per-step vector to the decoder LSTM input in both passes (the COM module's Output B):
 pass ``extra_module`` (an ``nn.Module`` mapping the feature [B, D] to [B, N], with ``output_size``).
+
+``mp_ask_head``: ``mlp`` (VNLA's ask head, the default) or ``lstm`` (the multi-priority code's: one
+LSTM step over the same detached input, started from the decoder's previous state (h, c) — which is
+not detached, so the ask loss reaches the decoder through it — then Linear(hidden→2)).
+``ask_loss_on_probabilities`` (the same code's double softmax) is applied to the loss by
+:func:`ask_loss_scores`.
 """
 
 from __future__ import annotations
@@ -111,9 +117,15 @@ class VNLAModel(nn.Module):
         self.nav_head = nn.Linear(hidden, len(self.nav_classes))
         self.budget_embedding = nn.Embedding(config["max_ask_budget"], config["budget_embed_size"])
         ask_in = 2 * hidden + feat + len(self.nav_classes) + config["budget_embed_size"]
-        self.ask_head = nn.Sequential(
-            nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), SeededDropout(drop), nn.Linear(config["ask_hidden_size"], 2)
-        )
+        self.ask_lstm: nn.LSTMCell | None = None
+        if config["mp_ask_head"] == "lstm":
+            self.ask_lstm = nn.LSTMCell(ask_in, hidden)
+            self.ask_head: nn.Module = nn.Linear(hidden, 2)
+        else:
+            self.ask_head = nn.Sequential(
+                nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), SeededDropout(drop),
+                nn.Linear(config["ask_hidden_size"], 2),
+            )
         self.detach_ask_features = not config["backprop_ask_features"]
         self.detach_softmax = not config["backprop_softmax"]
         self.hidden_size, self.coverage_size = hidden, cov
@@ -173,7 +185,11 @@ class VNLAModel(nn.Module):
             ask_in = torch.cat([h_tilde, o, feature, soft_in, self.budget_embedding(budget)], dim=1)
             if self.detach_ask_features:
                 ask_in = ask_in.detach()
-            ask_logits = self.ask_head(ask_in)
+            if self.ask_lstm is not None:
+                ask_h, _ = self.ask_lstm(ask_in, (h, c))  # its own new state is discarded
+                ask_logits = self.ask_head(ask_h)
+            else:
+                ask_logits = self.ask_head(ask_in)
             no_budget = torch.stack([torch.zeros_like(budget, dtype=torch.bool), budget <= 0], dim=1)
             ask_logits = ask_logits.masked_fill(no_budget, NEG_INF)
         else:
@@ -181,3 +197,9 @@ class VNLAModel(nn.Module):
             gru_in = torch.cat([ctx_cov, o.unsqueeze(1).expand(b, length, o.shape[1]), alpha.unsqueeze(2)], dim=2)
             new_cov = self.cov_gru(gru_in.reshape(b * length, -1), cov.reshape(b * length, -1)).reshape(b, length, -1)
         return DecoderOutput(logits, soft, ask_logits, h1, c1, new_cov)
+
+
+def ask_loss_scores(ask_logits: torch.Tensor, on_probabilities: bool) -> torch.Tensor:
+    """What the ask loss's cross-entropy receives: the logits, or (``ask_loss_on_probabilities``, the
+    multi-priority code) their softmax, which cross-entropy then treats as logits (softmax twice)."""
+    return F.softmax(ask_logits, dim=1) if on_probabilities else ask_logits

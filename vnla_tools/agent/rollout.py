@@ -16,7 +16,7 @@ from torch import nn
 
 from vnla_tools.agent.ask_teacher import REASONS
 from vnla_tools.agent.env import EpisodeBatch
-from vnla_tools.agent.model import VNLAModel
+from vnla_tools.agent.model import VNLAModel, ask_loss_scores
 from vnla_tools.agent.vocab import Vocab
 from vnla_tools.errors import DataError
 from vnla_tools.nav.actions import ASK, ASK_IGNORE, ASK_START, DONT_ASK, END, FIRST_GOAL, FORWARD, IGNORE, START
@@ -64,6 +64,7 @@ class Rollout(nn.Module):
         self.model = model
         self.vocab = vocab
         self.max_input_length = config["max_input_length"]
+        self.ask_loss_on_probabilities = bool(config["ask_loss_on_probabilities"])
         self.nav_classes = np.array(config["nav_classes"], dtype=np.int64)
         to_class = np.full(FIRST_GOAL + 1, -1, dtype=np.int64)
         to_class[self.nav_classes] = np.arange(len(self.nav_classes))
@@ -147,7 +148,7 @@ class Rollout(nn.Module):
                     nav_sum += float(step_loss.detach())
                     if mode.ask_policy == "learned":
                         ask_t = torch.from_numpy(np.where(ask_target == ASK_IGNORE, -1, ask_target)).to(dev)
-                        ask_loss = _masked_ce(out1.ask_logits, ask_t)
+                        ask_loss = _masked_ce(ask_loss_scores(out1.ask_logits, self.ask_loss_on_probabilities), ask_t)
                         ask_sum += float(ask_loss.detach())
                         step_loss = step_loss + ask_loss
                     aux = getattr(self.model.extra_module, "auxiliary_loss", None)  # COM detection loss (com_module)
