@@ -178,3 +178,28 @@ def test_teacher_completes_every_task_under_the_seed_configs(root, tmp_path, nam
             assert metrics["task_success_rate"] == metrics["first_success_rate"] == 1.0
         episodes = pd.read_parquet(out / "episodes.parquet")
         assert not episodes["actions"].apply(lambda a: FIRST_GOAL in list(a)).any()  # compat: no marker step
+
+
+def test_mixed_training_split_draws_original_and_mp_episodes_at_the_ratio(root, tmp_path):
+    from vnla_tools.agent.multipriority import mix_training_tasks
+
+    config = mp_config(tmp_path, "explicit", mix_original=0.5, mix_total=20)
+    data = AgentData(root, config)
+    train = data.tasks("train")
+    kinds = [t.task_type for t in train]
+    assert len(train) == 20 and kinds.count("asknav") == 10 and kinds.count("explicit") == 10
+    assert len({t.instr_id for t in train}) == 20
+    assert [t.instr_id for t in AgentData(root, config).tasks("train")] == [t.instr_id for t in train]  # same seed
+    assert all(t.task_type == "explicit" for t in data.tasks("val_seen"))  # validation is not mixed
+    manifest = data.manifest(["train"])["task_files"]["train"]
+    assert manifest["mixed_with"]["path"].endswith("asknav_train.json") and manifest["mixed_with"]["episodes"] == 20
+    # mix_total 0: the largest set both can fill (0.75 of it original)
+    mp, original = list(range(40)), [f"o{k}" for k in range(30)]
+    mixed = mix_training_tasks(mp, original, 0.75, 0, seed=1)
+    assert len(mixed) == 40 and sum(isinstance(x, str) for x in mixed) == 30
+    with pytest.raises(DataError, match="needs 45 original"):
+        mix_training_tasks(mp, original, 0.75, 60, seed=1)
+    with pytest.raises(DataError, match="mix_original"):
+        mp_config(tmp_path, "explicit", mix_original=1.0)
+    with pytest.raises(DataError, match="multi-priority config"):
+        load_config("cpu_default", {"mix_original": 0.5})

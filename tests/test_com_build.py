@@ -329,3 +329,16 @@ def test_ro_counts_match_the_definition_loop(houses: list[House], wrap: bool) ->
     _, _, c = build_com(houses, "ro", "pmi", region_minus_one="wrap" if wrap else "skip")
     expected = loop_ro_counts(houses, wrap)
     assert {(int(i), int(j)): int(c[i, j]) for i, j in zip(*np.nonzero(c))} == expected
+
+
+def test_default_prefix_names_the_split_of_the_houses(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--split all (the released scripts' 90 houses) does not overwrite the training-split matrix."""
+    root = make_root(tmp_path, [HOUSE_A, HOUSE_B], train=["houseA"])
+    (root / "splits" / "scenes_test.txt").write_text("houseB\n")
+    (root / "connectivity" / "scans.txt").write_text("houseA\nhouseB\n")
+    assert run_cli(monkeypatch, "build-com", "--data", root) == 0
+    assert run_cli(monkeypatch, "build-com", "--data", root, "--split", "all") == 0
+    train, every = ComPaths(root / "com" / "com_pmi"), ComPaths(root / "com" / "com_pmi_all")
+    assert train.pt.is_file() and every.pt.is_file()
+    assert json.loads(train.manifest.read_text())["houses"] == ["houseA"]
+    assert json.loads(every.manifest.read_text())["houses"] == ["houseA", "houseB"]

@@ -81,6 +81,8 @@ DEFAULTS: dict[str, Any] = {
     "init_from": None,  # warm start: a run folder or checkpoint whose weights start this run (agent/warm_start.py)
     "com": None,  # COM module settings (issue 7); None = off
     "mp_tasks": None,  # multi-priority task folder <root>/mp/<mp_tasks>/ (explicit, implicit, noroom, explicit_3, ...)
+    "mix_original": 0.0,  # fraction of original episodes mixed into the MP training set (0 = off; MIX05 = 0.5)
+    "mix_total": 0,  # size of the mixed training set (0 = the largest both task files can fill)
 }
 
 CHOICES: dict[str, tuple[Any, ...]] = {
@@ -172,6 +174,13 @@ def validate_config(config: dict[str, Any], path: Path | None = None) -> None:
         raise DataError("nav_classes holds either <start> (compat) or <first_goal> (intent)", path=path, field="nav_classes")
     com_settings(config.get("com"))
     check_mp_tasks(config.get("mp_tasks"))
+    mix = config["mix_original"]
+    if not isinstance(mix, (int, float)) or isinstance(mix, bool) or not 0.0 <= mix < 1.0:
+        raise DataError("must be a number in [0, 1)", path=path, field="mix_original")
+    if mix and not config.get("mp_tasks"):
+        raise DataError("mixing original tasks in needs a multi-priority config (mp_tasks)", path=path, field="mix_original")
+    if not isinstance(config["mix_total"], int) or config["mix_total"] < 0:
+        raise DataError("must be a non-negative integer", path=path, field="mix_total")
     for key in ("batch_size", "n_iters", "log_every", "save_every", "max_episode_length", "max_ask_budget"):
         if not isinstance(config[key], int) or config[key] <= 0:
             raise DataError("must be a positive integer", path=path, field=key)

@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from vnla_tools.agent.multipriority import MP_TOKENS, file_task_kind, mp_task_file
+from vnla_tools.agent.multipriority import MP_TOKENS, file_task_kind, mix_training_tasks, mp_task_file
 from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, load_tasks, train_time_budget
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.errors import DataError
@@ -75,20 +75,32 @@ class AgentData:
             return mp_task_file(self.root, self.config, split)
         return self.root.task_file(self.kind, split)
 
+    def mixes_original(self, split: str) -> bool:
+        """Whether ``split`` mixes original training episodes into the multi-priority ones (``mix_original``)."""
+        return split == "train" and bool(self.config.get("mix_original")) and split not in self.task_files
+
     def tasks(self, split: str) -> list[AgentTask]:
         if split not in self._tasks:
             path = self.task_file(split)
-            self._tasks[split] = load_tasks(path, file_task_kind(path, self.kind))
-            if not self._tasks[split]:
-                raise DataError("task file holds no tasks", path=self.task_file(split))
+            tasks = load_tasks(path, file_task_kind(path, self.kind))
+            if not tasks:
+                raise DataError("task file holds no tasks", path=path)
+            if self.mixes_original(split):
+                original = load_tasks(self.root.task_file(self.kind, split), self.kind)
+                tasks = mix_training_tasks(tasks, original, float(self.config["mix_original"]),
+                                           int(self.config["mix_total"]), int(self.config["seed"]))
+            self._tasks[split] = tasks
         return self._tasks[split]
 
     def manifest(self, splits: Sequence[str]) -> dict[str, Any]:
         """Data manifest: the data root and the SHA-256 of every task file used."""
-        return {
-            "data_root": str(self.root.path),
-            "task_files": {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits},
-        }
+        files = {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits}
+        for s in splits:
+            if self.mixes_original(s):
+                original = self.root.task_file(self.kind, s)
+                files[s]["mixed_with"] = {"path": str(original), "sha256": file_sha256(original),
+                                          "mix_original": self.config["mix_original"], "episodes": len(self.tasks(s))}
+        return {"data_root": str(self.root.path), "task_files": files}
 
     def load_scans(self, splits: Sequence[str]) -> None:
         """Load the graphs of every scan used by ``splits`` and build the shared simulator tables."""

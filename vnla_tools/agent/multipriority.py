@@ -11,7 +11,8 @@ multi-priority *data* and *runs*:
 - N-subtask items (``num_subtasks`` + ``*_per_subtask`` keys) as agent episodes;
 - the vocabulary words the instructions add (``first``, ``then``);
 - the validation score a multi-priority run selects on (``both_succeed_rate``);
-- per-episode subtask completion in priority order.
+- per-episode subtask completion in priority order;
+- mixed original + multi-priority training sets (``mix_original``, the fork's ``combine_datasets.py``).
 """
 
 from __future__ import annotations
@@ -102,3 +103,26 @@ def ordered_completion(goal_dists: Sequence[Sequence[float]], radius: float) -> 
     """
     done = ordered_completion_steps(np.asarray(goal_dists, dtype=np.float64) <= radius)
     return done + [-1] * (len(goal_dists) - len(done))
+
+
+def mix_training_tasks(mp_tasks: Sequence[Any], original: Sequence[Any], ratio: float, total: int, seed: int) -> list[Any]:
+    """A training set with a fraction ``ratio`` of original episodes, the rest multi-priority ones.
+
+    ``int(total · ratio)`` original and ``total`` minus that multi-priority episodes, each drawn
+    without replacement, then shuffled together (the fork's ``combine_datasets.py`` on episodes).
+    ``total`` 0 takes the largest set both inputs can fill at that ratio.
+    """
+    if not 0.0 < ratio < 1.0:
+        raise DataError(f"mix_original {ratio} is not strictly between 0 and 1", field="mix_original")
+    if total <= 0:
+        total = int(min(len(mp_tasks) / (1.0 - ratio), len(original) / ratio))
+    n_original = int(total * ratio)
+    n_mp = total - n_original
+    if n_original > len(original) or n_mp > len(mp_tasks):
+        raise DataError(f"mix_total {total} at mix_original {ratio} needs {n_original} original and {n_mp} "
+                        f"multi-priority training episodes; the files hold {len(original)} and {len(mp_tasks)}",
+                        field="mix_total")
+    rng = np.random.default_rng(seed)
+    picked = [original[i] for i in np.sort(rng.choice(len(original), n_original, replace=False))]
+    picked += [mp_tasks[i] for i in np.sort(rng.choice(len(mp_tasks), n_mp, replace=False))]
+    return [picked[i] for i in rng.permutation(len(picked))]

@@ -51,10 +51,12 @@ def build_com(
     return com_from_incidence(incidence, variant, norm, settings, vectors)
 
 
-def default_prefix(root: DataRoot, variant: str, norm: str, options: ComOptions = ComOptions()) -> Path:
-    """``<root>/com/<variant>_<norm>``, with norm ``raw`` for un-normalised COM-WS."""
+def default_prefix(root: DataRoot, variant: str, norm: str, options: ComOptions = ComOptions(), split: str = "train") -> Path:
+    """``<root>/com/<variant>_<norm>``, with norm ``raw`` for un-normalised COM-WS and a ``_<split>``
+    suffix for houses other than the training split's (``com_pmi_all`` for ``--split all``)."""
     applied = effective_norm(variant, norm, options)
-    return root.com_dir / f"{variant}_{'raw' if applied == 'none' else applied}"
+    suffix = "" if split == "train" or variant == "ws" else f"_{split}"
+    return root.com_dir / f"{variant}_{'raw' if applied == 'none' else applied}{suffix}"
 
 
 def sha256_file(path: Path) -> str:
@@ -111,7 +113,7 @@ def build_com_files(
         houses = [house for _, house in read]
     matrix, labels, counts = build_com(houses, variant, norm, vectors=vectors, **settings.as_dict())
     window: Crop | None = parse_crop(crop, matrix.shape) if crop else None
-    prefix = Path(out) if out is not None else default_prefix(root, variant, norm, settings)
+    prefix = Path(out) if out is not None else default_prefix(root, variant, norm, settings, split)
     manifest = {
         "tool": "vnla build-com",
         "version": __version__,
