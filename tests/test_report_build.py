@@ -232,3 +232,51 @@ def test_run_evaluated_on_two_task_families_gives_two_tables(tmp_path) -> None:
     assert saved["task_type"] == "noroom_mp" and saved["mean"]["original_num"] == 2
     md = (tmp_path / "out" / "tables" / "mp_mp_noroom_mp_test.md").read_text()
     assert "Room Success" not in md and "| Metric | Test Seen |" in md
+
+
+def test_cells_option_prints_mean_or_sem(built, tmp_path) -> None:
+    _, runs, _, _ = built
+    episodes = run_episodes(discover_runs([runs / "baseline"])[0])
+    expected = summarize_seeds(episodes[episodes["split"] == "test_seen"])
+    mean = f"{100 * expected['mean']['success_rate']:.2f}"
+    for cells, text in (("sem", f"{mean} ± {100 * expected['sem195']['success_rate']:.2f}"), ("mean", mean)):
+        out = tmp_path / cells
+        build_report([runs / "baseline"], out, maps_per_outcome=0, cells=cells)
+        row = next(line for line in (out / "tables" / "asknav_test.md").read_text().splitlines()
+                   if line.startswith("| baseline"))
+        assert row.split("|")[2].strip() == text
+        words = {"sem": "reads mean ± 1.95·SEM over seeds", "mean": "reads the mean over seeds"}[cells]
+        assert words in (out / "index.md").read_text()
+    with pytest.raises(DataError, match="cells"):
+        build_report([runs / "baseline"], tmp_path / "bad", cells="median")
+
+
+def test_dataset_statistics_tables_from_stats_files(tmp_path) -> None:
+    root = tmp_path / "root"
+    (root / "asknav").mkdir(parents=True)
+    (root / "asknav" / "asknav_stats.csv").write_text(
+        "split,houses,tasks,requested,trajectories,mean_goals,mean_trajectory_length\n"
+        "train,3,120,120,130,1.0800,15.6000\nval_seen,3,0,0,0,,\ntest_seen,3,12,12,12,1.0000,14.2500\n")
+    (root / "mp" / "explicit").mkdir(parents=True)
+    (root / "mp" / "explicit" / "stats.csv").write_text(
+        "type,unit,split,data_points,mean_trajectory_length,trajectories\n"
+        "explicit,seen,test_seen,40,33.1000,44\nexplicit,train,train,400,32.7400,420\n")
+    (root / "mp" / "noroom").mkdir(parents=True)
+    (root / "mp" / "noroom" / "stats.csv").write_text(
+        "type,unit,split,data_points,mean_trajectory_length\nnoroom,seen,test_seen,30,34.4600\n")
+    out = tmp_path / "report"
+    result = build_report(None, out, dataset_stats=root)
+    assert result.tables == ["dataset_stats", "dataset_stats_noroom"] and result.runs == []
+    md = (out / "tables" / "dataset_stats.md").read_text()
+    assert "| Original VNLA | Train | 120 | 15.60 |" in md and "| Original VNLA | Test Seen | 12 | 14.25 |" in md
+    assert "Val Seen" not in md  # an empty split is left out
+    lines = md.splitlines()
+    assert lines.index("| Explicit multi-priority | Train | 400 | 32.74 |") < lines.index(
+        "| Explicit multi-priority | Test Seen | 40 | 33.10 |")
+    assert "Implicit" not in md  # no implicit stats.csv: no block
+    assert "| NoRoom explicit multi-priority | Test Seen | 30 | 34.46 |" in (out / "tables" / "dataset_stats_noroom.md").read_text()
+    (root / "mp" / "noroom" / "stats.csv").write_text("type,split,data_points,mean_trajectory_length\nnoroom,test_seen,many,3\n")
+    with pytest.raises(DataError, match=r"stats.csv:2.*data_points"):
+        build_report(None, tmp_path / "bad", dataset_stats=root)
+    with pytest.raises(DataError, match="no gen-tasks"):
+        build_report(None, tmp_path / "none", dataset_stats=tmp_path / "empty")

@@ -3,7 +3,8 @@
 Original tasks (Tables 3.4.2-3.4.7): one row per model, metric columns, a Seen and an Unseen block.
 Multi-priority tasks (Tables 4.4.4, 4.4.5, 4.4.7): metric rows, one column per split (Test Seen,
 Test Unseen). Rates are printed in %, lengths in metres, two decimals; with several seeds a cell is
-``mean ± std`` over seeds. The toolkit's extra measures (SPL, nDTW, SDTW, Progress, PPL) follow the
+``mean ± std`` over seeds, or (``cells``) the mean alone or ``mean ± 1.95·SEM`` (VNLA's error
+bars). The toolkit's extra measures (SPL, nDTW, SDTW, Progress, PPL) follow the
 dissertation's columns/rows.
 """
 
@@ -14,6 +15,8 @@ import io
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
+
+from vnla_tools.errors import DataError
 
 # (metrics key, printed name, unit) — unit "%" values are fractions printed x100.
 ORIGINAL_COLUMNS: dict[str, list[tuple[str, str, str]]] = {
@@ -116,10 +119,22 @@ def format_value(mean: float | None, std: float | None, unit: str, pm: str = "±
     return text
 
 
-def _cell(summary: Mapping[str, Any], key: str, unit: str) -> tuple[str, float | None, float | None]:
+CELLS = ("std", "mean", "sem")  # mean ± std, the mean alone, mean ± 1.95·SEM
+CELL_WORDS = {"std": "mean ± std over seeds", "mean": "the mean over seeds", "sem": "mean ± 1.95·SEM over seeds"}
+
+
+def check_cells(cells: str) -> None:
+    """``cells`` must be one of :data:`CELLS`."""
+    if cells not in CELLS:
+        raise DataError(f"cells '{cells}' is not one of {', '.join(CELLS)}", field="cells")
+
+
+def _cell(summary: Mapping[str, Any], key: str, unit: str, cells: str = "std") -> tuple[str, float | None, float | None]:
+    """(printed cell, mean, std); the printed spread follows ``cells``."""
     mean = summary.get("mean", {}).get(key)
     std = summary.get("std", {}).get(key)
-    return format_value(mean, std, unit), mean, std
+    spread = {"std": std, "mean": None, "sem": summary.get("sem195", {}).get(key)}[cells]
+    return format_value(mean, spread, unit), mean, std
 
 
 def original_table(
@@ -127,8 +142,10 @@ def original_table(
     task_type: str,
     phase: str,
     models: Sequence[tuple[str, Mapping[str, Mapping[str, Any]]]],
+    cells: str = "std",
 ) -> Table:
     """Tables 3.4.2-3.4.7: ``models`` = [(row label, {split: summarize_seeds output})], blocks by split."""
+    check_cells(cells)
     columns = ORIGINAL_COLUMNS[task_type]
     splits = sorted({s for _, by_split in models for s in by_split}, key=split_order)
     sections, records = [], []
@@ -140,10 +157,11 @@ def original_table(
             row = [label]
             record: dict[str, Any] = {"split": split, "model": label, "seeds": len(by_split[split].get("seeds", []))}
             for key, _, unit in columns:
-                text, mean, std = _cell(by_split[split], key, unit)
+                text, mean, std = _cell(by_split[split], key, unit, cells)
                 row.append(text)
                 record[key] = mean
                 record[f"{key}_std"] = std
+                record[f"{key}_sem195"] = by_split[split].get("sem195", {}).get(key)
             rows.append(row)
             records.append(record)
         _, side = split_parts(split)
@@ -153,17 +171,19 @@ def original_table(
     return Table(name, title, header, sections, records)
 
 
-def mp_table(name: str, label: str, task_type: str, by_split: Mapping[str, Mapping[str, Any]]) -> Table:
+def mp_table(name: str, label: str, task_type: str, by_split: Mapping[str, Mapping[str, Any]], cells: str = "std") -> Table:
     """Tables 4.4.4/4.4.5/4.4.7: metric rows, one column per split."""
+    check_cells(cells)
     rows_spec = MP_ROWS[task_type]
     splits = sorted(by_split, key=split_order)
     rows, records = [], []
     for key, printed, unit in rows_spec:
         row = [_header(printed, unit)]
         for split in splits:
-            text, mean, std = _cell(by_split[split], key, unit)
+            text, mean, std = _cell(by_split[split], key, unit, cells)
             row.append(text)
             records.append({"metric": key, "split": split, "mean": mean, "std": std,
+                            "sem195": by_split[split].get("sem195", {}).get(key),
                             "seeds": len(by_split[split].get("seeds", []))})
         rows.append(row)
     header = ["Metric"] + [split_title(s) for s in splits]
