@@ -384,6 +384,42 @@ def demo_command(out: Path, quick: bool, seed: int, workers: int) -> None:
                f"(trainings {workers} side by side); report: {result.report_index}")
 
 
+def _experiment_ids() -> list[str]:
+    from vnla_tools.reproduce import experiments
+
+    return list(experiments())
+
+
+@vnla.command("reproduce")
+@click.argument("table", type=click.Choice(_experiment_ids()), metavar="TABLE")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder for data/, runs/, reports/ and table_<TABLE>.md [default: ./reproduce-<TABLE>].")
+@click.option("--data", "data", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Use this data root (its missing COM / multi-priority files are generated into it) instead of "
+                   "making a world under --out.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--quick", is_flag=True, help="CPU presets on a small world: minutes, shows the pipeline works.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the generated world and datasets.")
+@click.option("--threads", type=int, default=1, show_default=True, help="CPU threads for torch.")
+def reproduce_command(table: str, out: Path | None, data: Path | None, device: str, quick: bool, seed: int,
+                      threads: int) -> None:
+    """Regenerate one of the dissertation's tables or figures: data, training of every row's agent,
+    evaluation with the seeds, report, and table_<TABLE>.md beside the dissertation's numbers.
+
+    TABLE: 3.4.2, 3.4.4, 3.4.6, 3.4.7, 4.4.1, 4.4.4-4.4.7, fig3.3.1, fig4.4.1-fig4.4.3 (docs/experiments.md).
+    Without --quick the full-size configs run as shipped (100,000 iterations each; use --device cuda).
+    """
+    import torch
+
+    from vnla_tools.reproduce import run_reproduce
+
+    torch.set_num_threads(threads)
+    result = run_reproduce(table, out or Path(f"reproduce-{table}"), quick=quick, device=device, data=data, seed=seed,
+                           echo=lambda line: click.echo(line, err=True))
+    total = sum(result.stage_seconds.values())
+    click.echo(f"reproduce: {table} in {len(result.stage_seconds)} stages, {total / 60:.1f} min -> {result.table_file}")
+
+
 # --- end of commands ---
 
 
