@@ -94,7 +94,7 @@ def test_reproduce_stages_and_errors(root, tmp_path):
     assert not any(n.startswith(("make-world", "gen-tasks", "gen-mp")) for n in names)  # the data root has them
     assert names[0].startswith("train Multi-priority VNLA (cpu_mp_explicit")
     assert [n for n in names if n.startswith("evaluate")] == [
-        "evaluate Multi-priority VNLA on noroom_test_seen (2 seeds)", "evaluate Multi-priority VNLA on noroom_test_unseen (2 seeds)"]
+        f"evaluate Multi-priority VNLA on noroom_{s} (2 seeds)" for s in ("test_seen", "test_unseen")]
     fresh, _ = reproduce_stages("3.4.6", tmp_path / "fresh", quick=True)
     assert [n.split(" (")[0] for n, _ in fresh[:4]] == ["make-world", "gen-tasks", "build-com ro pmi", "build-com ws pmi"]
     with pytest.raises(DataError, match="Han's question-answer agent"):

@@ -22,6 +22,7 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
@@ -170,7 +171,8 @@ class _Chain:
         from vnla_tools.tasks.original import generate_original_tasks, parse_sizes
         from vnla_tools.world.make import make_world
 
-        size, root, stages = self.size, self.root, []
+        size, root = self.size, self.root
+        stages: list[tuple[str, Callable[[], Any]]] = []
         if self.own_world and not (root.path / "connectivity").is_dir():
             stages.append((f"make-world ({size.houses} houses, {size.feature_dim}-d features)",
                            lambda: make_world(root.path, houses=size.houses, seed=self.seed, feature_dim=size.feature_dim)))
@@ -183,11 +185,11 @@ class _Chain:
                                                            tasks_per_house=parse_sizes(None, size.task_scale))))
         for variant, norm in self.exp.com:
             if not ComPaths(default_prefix(root, variant, norm)).pt.is_file():
-                stages.append((f"build-com {variant} {norm}", lambda v=variant, n=norm: build_com_files(root, variant=v, norm=n)))
+                stages.append((f"build-com {variant} {norm}", partial(build_com_files, root, variant=variant, norm=norm)))
         for mp_type in self.exp.mp:
             if not (root.mp_dir(mp_type) / "manifest.json").is_file():
                 options = MpOptions(task_type=mp_type, seed=self.seed, cap=size.mp_cap, eval_size=size.mp_eval_size)
-                stages.append((f"gen-mp {mp_type}", lambda o=options: generate_mp(root, o, progress=False)))
+                stages.append((f"gen-mp {mp_type}", partial(generate_mp, root, options, progress=False)))
         return stages
 
     # --- agents ---------------------------------------------------------------------------------
@@ -196,17 +198,24 @@ class _Chain:
         from vnla_tools.agent.config import load_config
 
         size = self.size
-        if size.train_iters is None:
-            return load_config(name)
         base = load_config(name)
         iters = size.mp_train_iters if base.get("mp_tasks") else size.train_iters
+        if iters is None:
+            return base
         every = max(1, iters // 2)
         return load_config(name, {"n_iters": iters, "batch_size": size.batch_size, "log_every": every,
                                   "save_every": every, "val_max_tasks": size.val_max_tasks})
 
+    def train(self, config: dict[str, Any], run_dir: Path) -> Any:
+        """Train ``config`` into ``run_dir``, continuing a run already there (up to its ``n_iters``)."""
+        from vnla_tools.agent.trainer import train
+
+        resume = (run_dir / "checkpoints" / "last.pt").is_file()
+        return train(config, self.root, run_dir, device=self.device, progress=False, resume=resume,
+                     n_iters=config["n_iters"])
+
     def agent_stages(self) -> list[tuple[str, Callable[[], Any]]]:
         from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
-        from vnla_tools.agent.trainer import train
 
         stages: list[tuple[str, Callable[[], Any]]] = []
         trained: set[str] = set()
@@ -220,9 +229,7 @@ class _Chain:
             if name not in trained:
                 trained.add(name)
                 stages.append((f"train {row.label} ({name}, {config['n_iters']} iterations, batch {config['batch_size']})",
-                               lambda c=config, r=run_dir: train(c, self.root, r, device=self.device, progress=False,
-                                                                 resume=(r / "checkpoints" / "last.pt").is_file(),
-                                                                 n_iters=c["n_iters"])))
+                               partial(self.train, config, run_dir)))
             for split in EVAL_SPLITS:
                 tasks = self.root.path / row.eval_tasks.format(split=split) if row.eval_tasks else None
                 tag = f"{Path(row.eval_tasks).parent.name}_{split}" if row.eval_tasks else split
@@ -359,7 +366,8 @@ class _Chain:
         target = self.out / f"figure_{self.exp.id[3:]}.png"
         write_bytes(target, source.read_bytes())
         self.files.append(target)
-        return ["Figure", "Drawn from"], [[f"![{self.exp.title}]({target.name})", f"`{source.relative_to(self.out) if source.is_relative_to(self.out) else source}`"]], []
+        shown = source.relative_to(self.out) if source.is_relative_to(self.out) else source
+        return ["Figure", "Drawn from"], [[f"![{self.exp.title}]({target.name})", f"`{shown}`"]], []
 
 
 def reproduce_stages(table: str, out: str | Path, quick: bool = False, device: str = "cpu", data: str | Path | None = None,

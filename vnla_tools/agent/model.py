@@ -118,9 +118,10 @@ class VNLAModel(nn.Module):
         self.budget_embedding = nn.Embedding(config["max_ask_budget"], config["budget_embed_size"])
         ask_in = 2 * hidden + feat + len(self.nav_classes) + config["budget_embed_size"]
         self.ask_lstm: nn.LSTMCell | None = None
+        self.ask_head: nn.Module
         if config["mp_ask_head"] == "lstm":
             self.ask_lstm = nn.LSTMCell(ask_in, hidden)
-            self.ask_head: nn.Module = nn.Linear(hidden, 2)
+            self.ask_head = nn.Linear(hidden, 2)
         else:
             self.ask_head = nn.Sequential(
                 nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), SeededDropout(drop),

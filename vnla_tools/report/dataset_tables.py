@@ -51,7 +51,8 @@ def read_stats(path: Path, count_column: str) -> list[tuple[str, int, float | No
 
 
 def _table(name: str, title: str, root: DataRoot, blocks: tuple[tuple[str, Path, str], ...]) -> Table | None:
-    sections, records = [], []
+    sections: list[tuple[str | None, list[list[str]]]] = []
+    records: list[dict] = []
     for label, relative, column in blocks:
         path = root.path / relative
         if not path.is_file():
