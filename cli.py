@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -47,9 +48,24 @@ def threads_option(uses_torch: bool = False) -> Callable[[Callable[..., Any]], C
     return decorate
 
 
-def root_of(data: Path | None) -> DataRoot:
-    """Resolve the data root the way every subcommand does."""
-    return resolve_data_root(data)
+def features_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``--features-cache DIR`` and ``--features-dtype``: where and how a real feature TSV is converted."""
+    func = click.option(
+        "--features-dtype", type=click.Choice(["float32", "float16"]), default="float32", show_default=True,
+        help="Storage of converted real ResNet features (float16 halves disk and page cache; rows read as float32).",
+    )(func)
+    return click.option(
+        "--features-cache", type=click.Path(file_okay=False, path_type=Path), default=None,
+        help="Folder for the converted feature store [default: beside the TSV when writable, else the vnla cache].",
+    )(func)
+
+
+def root_of(data: Path | None, features_cache: Path | None = None, features_dtype: str = "float32") -> DataRoot:
+    """Resolve the data root the way every subcommand does (with the feature-store options)."""
+    root = resolve_data_root(data)
+    if features_cache is None and features_dtype == "float32":
+        return root
+    return replace(root, features_cache=features_cache, features_dtype=features_dtype)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -234,11 +250,12 @@ def info_command(data: Path | None) -> None:
 @vnla.command("validate")
 @threads_option()
 @data_option
-def validate_command(data: Path | None) -> None:
+@features_options
+def validate_command(data: Path | None, features_cache: Path | None, features_dtype: str) -> None:
     """Read everything in a data root; print each problem with its location; exit 1 if there is any."""
     from vnla_tools.validate import validate
 
-    root = root_of(data)
+    root = root_of(data, features_cache, features_dtype)
     problems = validate(root)
     for problem in problems:
         click.echo(str(problem))
@@ -311,15 +328,23 @@ def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius:
 @click.option("--seed", type=int, default=None, help="Seed (overrides the config's seed).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--force", is_flag=True, help="Start over even if --out already holds a run.")
+@click.option("--precision", type=click.Choice(["fp32", "bf16", "fp16"]), default="fp32", show_default=True,
+              help="Autocast precision of the rollout (fp16: CUDA only, with a gradient scaler; docs/agent.md).")
+@click.option("--compile", "compile_model", is_flag=True,
+              help="torch.compile the decoder step (falls back to eager with a warning if it fails).")
+@features_options
 def train_command(data: Path | None, config_name: str | None, out: Path | None, device: str, iters: int | None,
-                  seed: int | None, resume: bool, force: bool) -> None:
+                  seed: int | None, resume: bool, force: bool, precision: str, compile_model: bool,
+                  features_cache: Path | None, features_dtype: str) -> None:
     """Train VNLA's agent (imitation learning with indirect intervention); torchrun gives DistributedDataParallel."""
+    from vnla_tools.agent.accel import AccelOptions
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.trainer import train
 
     config = load_config(config_name, {"n_iters": iters, "seed": seed})
     run_dir = out or Path("runs") / config["name"]
-    summary = train(config, root_of(data), run_dir, device=device, resume=resume, force=force, n_iters=iters)
+    summary = train(config, root_of(data, features_cache, features_dtype), run_dir, device=device, resume=resume,
+                    force=force, n_iters=iters, accel=AccelOptions(precision=precision, compile=compile_model))
     best = ", ".join(f"{k} {v:.3f}" for k, v in summary.best.items())
     click.echo(f"train: {summary.iterations} iterations in {summary.wall_s:.0f} s -> {run_dir} (best success: {best})")
 
@@ -347,17 +372,19 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
               help="Episode length: eval = mean + 1.95 SEM of the train split per key (VNLA), train = the task's own "
                    "trajectories, max = max_episode_length.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@features_options
 def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seeds: int, policy: str,
                      ask_policy: str | None, tasks_file: Path | None, checkpoint: str | None, config_name: str | None,
-                     time_budget: str, out: Path | None, device: str) -> None:
+                     time_budget: str, out: Path | None, device: str, features_cache: Path | None,
+                     features_dtype: str) -> None:
     """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, run_config
 
     config = run_config(run_dir) if run_dir is not None else load_config(config_name)
     metrics, out_dir = evaluate(
-        root_of(data), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds], policy=policy, ask_policy=ask_policy,
-        out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,
+        root_of(data, features_cache, features_dtype), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds],
+        policy=policy, ask_policy=ask_policy, out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,
         time_budget=time_budget,
     )
     mean = metrics["mean"]

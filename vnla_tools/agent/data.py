@@ -93,14 +93,17 @@ class AgentData:
         return self._tasks[split]
 
     def manifest(self, splits: Sequence[str]) -> dict[str, Any]:
-        """Data manifest: the data root and the SHA-256 of every task file used."""
+        """Data manifest: the data root, the SHA-256 of every task file used (and a float16 feature store)."""
         files = {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits}
         for s in splits:
             if self.mixes_original(s):
                 original = self.root.task_file(self.kind, s)
                 files[s]["mixed_with"] = {"path": str(original), "sha256": file_sha256(original),
                                           "mix_original": self.config["mix_original"], "episodes": len(self.tasks(s))}
-        return {"data_root": str(self.root.path), "task_files": files}
+        out: dict[str, Any] = {"data_root": str(self.root.path), "task_files": files}
+        if self.root.features_dtype != "float32":
+            out["features_dtype"] = self.root.features_dtype
+        return out
 
     def load_scans(self, splits: Sequence[str]) -> None:
         """Load the graphs of every scan used by ``splits`` and build the shared simulator tables."""
@@ -113,6 +116,15 @@ class AgentData:
     @property
     def graphs(self) -> dict[str, NavGraph]:
         return self._graphs
+
+    @property
+    def tables(self) -> NavTables | None:
+        """The simulator tables of the loaded scans (None before :meth:`load_scans`)."""
+        return self._tables
+
+    def use_features(self, features: Any) -> None:
+        """Serve ``features`` (the same views, e.g. a device-resident table) instead of the store until scans change."""
+        self.__dict__["features"] = features
 
     def simulator(self) -> BatchSimulator:
         if self._tables is None:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
+import torch
 
 from vnla_tools.agent.advisor import lookahead, sim_to_agent
 from vnla_tools.agent.ask_teacher import AskThresholds, ask_teacher
@@ -152,6 +153,13 @@ class EpisodeBatch:
         if hasattr(store, "features_at"):  # a dense table in simulator order (AgentData)
             return store.features_at(self.sim.global_ix, self.sim.view_index)
         return store.features(self.scans, self.sim.viewpoint_ix, self.sim.view_index)
+
+    def feature_tensor(self, device: torch.device) -> torch.Tensor:
+        """:meth:`features` as a float32 tensor on ``device`` (one device-side index for a device-resident table)."""
+        store = self.features_store
+        if hasattr(store, "tensor_at"):  # accel.DeviceFeatures
+            return store.tensor_at(self.sim.global_ix, self.sim.view_index)
+        return torch.from_numpy(self.features()).to(device, non_blocking=True)
 
     def _distances_to(self, local: np.ndarray) -> np.ndarray:
         """Graph distance from each current viewpoint to local viewpoint indices [B, ...] (-1 -> inf)."""

@@ -123,12 +123,12 @@ class Rollout(nn.Module):
             nav_allowed[:, self.forward_class] = batch.sim.nav_count > 1
             targets = batch.nav_targets() if (mode.compute_loss or mode.nav_policy == "teacher") else None
             if use_model:
-                feat = torch.from_numpy(batch.features()).to(dev)
+                feat = batch.feature_tensor(dev)
                 a_in = torch.from_numpy(prev_action).to(dev)
                 budget = torch.from_numpy(np.clip(batch.queries_unused, 0, None)).to(dev)
                 allowed_t = torch.from_numpy(nav_allowed).to(dev)
                 out1 = self.model.decode(a_in, torch.from_numpy(prev_ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t, budget=budget)
-                nav_dist = out1.nav_softmax.detach().cpu().numpy()
+                nav_dist = out1.nav_softmax.detach().float().cpu().numpy()
                 own = None
             else:
                 own = self._reference_actions(batch, mode.nav_policy, targets, nav_allowed, rng)

@@ -29,6 +29,7 @@ import torch
 from torch import distributed as dist
 
 from vnla_tools import __version__
+from vnla_tools.agent.accel import AccelOptions, autocast, compile_decoder, device_features, grad_scaler
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.evaluator import rollout_split, score
@@ -133,13 +134,22 @@ class Trainer:
         device: torch.device,
         rank: int = 0,
         world_size: int = 1,
+        accel: AccelOptions | None = None,
     ) -> None:
         self.config, self.data, self.vocab, self.device = config, data, vocab, device
         self.rank, self.world_size = rank, world_size
+        self.accel = accel or AccelOptions()
+        self.accel.check(device)
         seed = config["seed"]
         self.gens = Generators.seeded(seed, rank, device)
         self.model = build_model(config, len(vocab), seed, device, data.root)
         self.model.set_generator(self.gens.dropout)
+        self.features = device_features(data.features, data.tables, device, self.accel)
+        if self.features is not data.features:
+            data.use_features(self.features)  # validation reads the same device-resident table
+        if self.accel.compile:
+            compile_decoder(self.model)
+        self.scaler = grad_scaler(device, self.accel.precision)
         self.rollout = Rollout(self.model, vocab, config)
         self.engine: torch.nn.Module = self.rollout
         if world_size > 1:
@@ -167,14 +177,20 @@ class Trainer:
         """One batch: rollout with loss, one Adam step. Returns loss parts and batch success."""
         idx = self.order.next()
         tasks = [self.train_tasks[i] for i in idx]
-        batch = EpisodeBatch(self.sim, self.data.features, tasks, self.train_budgets[idx], self.settings, self.gens.env)
+        batch = EpisodeBatch(self.sim, self.features, tasks, self.train_budgets[idx], self.settings, self.gens.env)
         for group in self.optimizer.param_groups:
             group["lr"] = self.lr_at(self.iteration)
         self.model.train()
-        result = self.engine(batch, self.train_mode, self.gens.sample, self.gens.walk)
+        with autocast(self.device, self.accel.precision):
+            result = self.engine(batch, self.train_mode, self.gens.sample, self.gens.walk)
         self.optimizer.zero_grad(set_to_none=True)
-        result.loss.backward()
-        self.optimizer.step()
+        if self.scaler is None:
+            result.loss.backward()
+            self.optimizer.step()
+        else:
+            self.scaler.scale(result.loss).backward()
+            self.scaler.step(self.optimizer)
+            self.scaler.update()
         self.iteration += 1
         length = self.config["max_episode_length"]
         return {
@@ -193,10 +209,11 @@ class Trainer:
         seed = self.config["seed"] + self.iteration
         bs = self.config["batch_size"]
         self.model.train()
-        _, loss = rollout_split(self.data, self.rollout, tasks, split, seed, self.train_mode, "model", bs, "train")
-        self.model.eval()
-        ask = self.train_mode.ask_policy
-        rows, _ = rollout_split(self.data, self.rollout, tasks, split, seed, RolloutMode("model", ask), "model", bs)
+        with autocast(self.device, self.accel.precision):
+            _, loss = rollout_split(self.data, self.rollout, tasks, split, seed, self.train_mode, "model", bs, "train")
+            self.model.eval()
+            ask = self.train_mode.ask_policy
+            rows, _ = rollout_split(self.data, self.rollout, tasks, split, seed, RolloutMode("model", ask), "model", bs)
         metrics = score(rows, self.config["success_radius"])
         asks = np.mean([len(r["ask_steps"]) for r in rows])
         nav_error = metrics.get("nav_error", metrics.get("second_nav_error"))  # MP: error at the last subtask
@@ -276,10 +293,12 @@ def train(
     progress: bool = True,
     n_iters: int | None = None,
     on_log: Callable[[dict[str, Any]], None] | None = None,
+    accel: AccelOptions | None = None,
 ) -> TrainSummary:
     """Train a model on ``root`` with ``config`` into ``run_dir`` (see module docstring).
 
     With ``resume`` the run's saved config is used; ``n_iters`` (if given) extends or shortens it.
+    ``accel``: precision, torch.compile and the device-resident feature table (``agent/accel.py``).
     """
     if device == "cuda":
         if not torch.cuda.is_available():
@@ -305,8 +324,10 @@ def train(
     splits = ["train"] + list(config["val_splits"])
     data.load_scans(splits)
     vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
-    trainer = Trainer(config, data, vocab, dev, rank, world)
+    trainer = Trainer(config, data, vocab, dev, rank, world, accel)
     trainer.manifest = {"seed": config["seed"], "tool_version": __version__, "data": data.manifest(splits), "world_size": world}
+    if not trainer.accel.is_default():
+        trainer.manifest["accel"] = trainer.accel.manifest()
     trainer.manifest.update(com_manifest(trainer.model))
     if state is not None:
         trainer.load(state)

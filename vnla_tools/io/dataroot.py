@@ -24,9 +24,15 @@ def default_cache_dir() -> Path:
 
 @dataclass(frozen=True)
 class DataRoot:
-    """A data root laid out like VNLA's ``PT_DATA_DIR`` plus Matterport's ``v1/scans``."""
+    """A data root laid out like VNLA's ``PT_DATA_DIR`` plus Matterport's ``v1/scans``.
+
+    ``features_cache`` / ``features_dtype``: where and how a real feature TSV is converted
+    (``io/feature_tsv.py``; None = beside the TSV when writable, else the cache folder).
+    """
 
     path: Path
+    features_cache: Path | None = None
+    features_dtype: str = "float32"
 
     @property
     def connectivity_dir(self) -> Path:

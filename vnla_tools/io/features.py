@@ -14,7 +14,8 @@ Two backings share one interface (:class:`FeatureStore`):
   house-specific can be memorised in seen houses and is new in unseen ones, as with real images.
   Version-1 stores (no ``appearance`` key) read exactly as before.
 - **real** (``img_features/ResNet-152-imagenet.tsv``, formats.md §6): base64 float32 36 x 2048 per
-  viewpoint, converted once to ``ResNet-152-imagenet.npy`` (memory-mapped) plus a key list beside it.
+  viewpoint, converted once (streaming, validated, ``io/feature_tsv.py``) to a memory-mapped
+  ``.npy`` (float32 or float16) plus a key list, beside the TSV or in a cache folder.
 
 ``viewpoint_ix`` is the viewpoint's list position in the scan's connectivity file; ``view_index`` is
 the simulator's viewIndex 0..35.
@@ -23,10 +24,7 @@ the simulator's viewIndex 0..35.
 from __future__ import annotations
 
 import abc
-import base64
-import csv
 import json
-import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -34,11 +32,10 @@ import numpy as np
 from scipy.sparse import csr_matrix
 
 from vnla_tools.errors import DataError
-from vnla_tools.io.atomic import atomic_outputs, dumps_json, write_text
+from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.feature_tsv import REAL_DIM, VIEWS, KeyCheck, conversion_lock, convert_tsv, is_fresh, store_paths, tsv_signature
 
-VIEWS = 36
-REAL_DIM = 2048
 REAL_TSV = "ResNet-152-imagenet.tsv"
 SYNTHETIC_DIR = "synthetic"
 MANIFEST = "manifest.json"
@@ -47,7 +44,6 @@ SYNTHETIC_ARRAYS = ("view_indptr", "view_labels", "view_weights", "view_room", "
 REGION_ARRAY = "view_region"  # format version 2: region index (within its house) of each view's viewpoint
 APPEARANCE_KEYS = ("house_style", "region_style", "viewpoint_texture")
 _APPEARANCE_STREAM = 2  # seed-sequence entry of the per-house appearance draws
-TSV_FIELDS = ("scanId", "viewpointId", "image_w", "image_h", "vfov", "features")
 MANIFEST_KEYS = ("default_dim", "projection_seed", "num_labels", "num_rooms", "noise_bank", "room_scale",
                  "noise_scale", "scans")
 Scans = Sequence[str] | np.ndarray
@@ -292,7 +288,7 @@ class SyntheticFeatureStore(FeatureStore):
 # ---------------------------------------------------------------- real ResNet TSV store
 
 
-def _connectivity_ids(root: DataRoot, scan: str) -> list[str]:
+def _connectivity_items(root: DataRoot, scan: str) -> list[dict]:
     path = root.connectivity_file(scan)
     try:
         items = json.loads(path.read_text())
@@ -300,60 +296,57 @@ def _connectivity_ids(root: DataRoot, scan: str) -> list[str]:
         raise DataError(f"unknown scan '{scan}': no connectivity file", path=path) from None
     except json.JSONDecodeError as exc:
         raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
-    try:
-        return [item["image_id"] for item in items]
-    except (TypeError, KeyError):
-        raise DataError("every viewpoint needs an image_id", path=path, field="image_id") from None
+    if not isinstance(items, list) or not all(isinstance(item, dict) and "image_id" in item for item in items):
+        raise DataError("every viewpoint needs an image_id", path=path, field="image_id")
+    return items
 
 
-def convert_tsv(tsv: Path, npy: Path, keys: Path) -> None:
-    """Convert a ResNet feature TSV to a float32 ``[rows * 36, 2048]`` .npy plus its key list (atomic)."""
-    csv.field_size_limit(sys.maxsize)
-    with open(tsv, newline="") as handle:
-        count = sum(1 for line in handle if line.strip())
-    names: list[str] = []
-    with atomic_outputs([npy, keys]) as (tmp_npy, tmp_keys):
-        out = np.lib.format.open_memmap(tmp_npy, mode="w+", dtype=np.float32, shape=(count * VIEWS, REAL_DIM))
-        with open(tsv, newline="") as handle:
-            reader = csv.reader(handle, delimiter="\t")
-            k = 0
-            for number, row in enumerate(reader, start=1):
-                if not row:
-                    continue
-                if len(row) != len(TSV_FIELDS):
-                    raise DataError(f"expected {len(TSV_FIELDS)} tab-separated fields, got {len(row)}", path=tsv, line=number)
-                try:
-                    values = np.frombuffer(base64.b64decode(row[5], validate=True), dtype="<f4")
-                except (ValueError, TypeError):
-                    raise DataError("features are not valid base64", path=tsv, line=number, field="features") from None
-                if values.size != VIEWS * REAL_DIM:
-                    raise DataError(
-                        f"expected {VIEWS}x{REAL_DIM} floats, got {values.size}", path=tsv, line=number, field="features"
-                    )
-                out[k * VIEWS:(k + 1) * VIEWS] = values.reshape(VIEWS, REAL_DIM)
-                names.append(f"{row[0]}_{row[1]}")
-                k += 1
-        out.flush()
-        del out
-        tmp_keys.write_text("\n".join(names) + "\n", encoding="utf-8")
+def _connectivity_ids(root: DataRoot, scan: str) -> list[str]:
+    return [item["image_id"] for item in _connectivity_items(root, scan)]
+
+
+def graph_key_check(root: DataRoot, tsv: Path) -> KeyCheck:
+    """A conversion check: every TSV row is a viewpoint of a scan's graph, every included graph viewpoint has a row."""
+
+    def check(keys: list[str], lines: np.ndarray) -> None:
+        scans = set(root.scans())
+        ids: dict[str, list[dict]] = {scan: _connectivity_items(root, scan) for scan in sorted(scans)}
+        known = {f"{scan}_{item['image_id']}" for scan, items in ids.items() for item in items}
+        for key, line in zip(keys, lines.tolist()):
+            if key not in known:
+                scan = key.split("_", 1)[0]
+                what = "viewpoint of no graph" if scan in scans else f"scan '{scan}' has no connectivity file"
+                raise DataError(f"{what}: {key}", path=tsv, line=line, field="viewpointId" if scan in scans else "scanId")
+        have = set(keys)
+        for scan, items in ids.items():
+            for item in items:
+                if item.get("included", True) and f"{scan}_{item['image_id']}" not in have:
+                    raise DataError(f"included viewpoint {item['image_id']} has no row in {tsv.name}",
+                                    path=root.connectivity_file(scan), field="image_id")
+
+    return check
 
 
 class RealFeatureStore(FeatureStore):
-    """VNLA's ResNet-152 features, through a memory-mapped .npy cache made once beside the TSV."""
+    """VNLA's ResNet-152 features through a memory-mapped ``.npy`` converted once (``io/feature_tsv.py``).
 
-    def __init__(self, root: DataRoot, tsv: Path) -> None:
+    ``dtype`` float16 halves the store on disk and in the page cache; rows are returned as float32.
+    ``cache_dir`` puts the store outside the data root (see :func:`store_paths`).
+    """
+
+    def __init__(self, root: DataRoot, tsv: Path, dtype: str = "float32", cache_dir: Path | None = None,
+                 progress: bool = True) -> None:
         self.dim = REAL_DIM
         self.root = root
-        npy = tsv.with_suffix(".npy")
-        keys = tsv.with_suffix(".keys.txt")
-        stamp = tsv.with_suffix(".cache.json")
-        signature = {"tsv_size": tsv.stat().st_size, "tsv_mtime_ns": tsv.stat().st_mtime_ns}
-        fresh = npy.exists() and keys.exists() and stamp.exists() and json.loads(stamp.read_text()) == signature
-        if not fresh:
-            convert_tsv(tsv, npy, keys)
-            write_text(stamp, dumps_json(signature))
-        self.matrix = np.load(npy, mmap_mode="r")
-        names = [k for k in keys.read_text(encoding="utf-8").split("\n") if k]
+        self.paths = store_paths(tsv, dtype, cache_dir)
+        signature = tsv_signature(tsv, dtype)
+        with conversion_lock(tsv):
+            if not is_fresh(self.paths, signature):
+                convert_tsv(tsv, self.paths, dtype, REAL_DIM, check=graph_key_check(root, tsv), progress=progress)
+        self.matrix = np.load(self.paths.npy, mmap_mode="r")
+        names = [k for k in self.paths.keys.read_text(encoding="utf-8").split("\n") if k]
+        if self.matrix.shape != (len(names) * VIEWS, REAL_DIM):
+            raise DataError(f"store shape {self.matrix.shape} does not match its {len(names)} keys", path=self.paths.npy)
         self.key_row = {name: i * VIEWS for i, name in enumerate(names)}
         self.rows: dict[str, np.ndarray] = {}
 
@@ -374,7 +367,11 @@ class RealFeatureStore(FeatureStore):
 
 
 def open_feature_store(root: DataRoot, dim: int | None = None) -> FeatureStore:
-    """The root's synthetic store if it has one, else its real ResNet TSV (``dim`` must be None or 2048)."""
+    """The root's synthetic store if it has one, else its real ResNet TSV (``dim`` must be None or 2048).
+
+    A real store uses the root's ``features_dtype`` and ``features_cache`` (``--features-dtype``,
+    ``--features-cache``).
+    """
     folder = root.features_dir / SYNTHETIC_DIR
     if (folder / MANIFEST).exists():
         return SyntheticFeatureStore(folder, dim)
@@ -382,5 +379,5 @@ def open_feature_store(root: DataRoot, dim: int | None = None) -> FeatureStore:
     if tsv.exists():
         if dim not in (None, REAL_DIM):
             raise DataError(f"real ResNet features have dim {REAL_DIM}, not {dim}", path=tsv, field="dim")
-        return RealFeatureStore(root, tsv)
+        return RealFeatureStore(root, tsv, root.features_dtype, root.features_cache)
     raise DataError(f"no image features: expected {SYNTHETIC_DIR}/{MANIFEST} or {REAL_TSV}", path=root.features_dir)
