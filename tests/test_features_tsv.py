@@ -82,7 +82,7 @@ def test_float16_store_in_a_cache_folder_outside_the_root(tmp_path):
 def test_line_endings_blank_lines_and_missing_final_newline(tmp_path):
     tsv = tmp_path / "f.tsv"
     tsv.write_bytes(b"a\tb\r\n\n   \nc\td\n\ne\tf")
-    assert [(n, line) for n, line in tsv_lines(tsv, block=3)] == [(1, b"a\tb"), (4, b"c\td"), (6, b"e\tf")]
+    assert [(n, bytes(line)) for n, line in tsv_lines(tsv, block=3)] == [(1, b"a\tb"), (4, b"c\td"), (6, b"e\tf")]
     header = npy_header(12, 4, "float16")
     assert len(header) == 128 and header.endswith(b"\n")
 

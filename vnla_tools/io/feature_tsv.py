@@ -1,7 +1,8 @@
 """VNLA's ResNet feature TSV (formats.md §6) -> a memory-mapped ``.npy`` store, in one streaming pass.
 
-The TSV is read in large binary blocks; each row is split on tabs and its base64 field decoded
-straight into the output file (no ``csv`` module, no dict of every row in memory). The output
+The TSV is read in large binary blocks into one reused buffer; each row's five small fields are
+checked and its base64 field is decoded in place (SIMD ``pybase64``, strict) and appended to the
+output file (no ``csv`` module, no copy per line, no dict of every row in memory). The output
 row count is not known in advance: a fixed-size ``.npy`` header is written first and rewritten
 with the real row count at the end, so no counting pass is needed. Every row is validated (field count, numeric image fields, unique key,
 strict base64, 36 x dim floats) and, when a check against the navigation graphs is given, the
@@ -29,6 +30,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
+import pybase64
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
@@ -40,6 +42,7 @@ STORE_DTYPES = ("float32", "float16")
 STAMP_FORMAT = "vnla-feature-store-2"
 BLOCK = 64 << 20
 HEADER_BYTES = 128
+HEAD = 1024  # the five small fields of a row lie in its first HEAD bytes
 _MAGIC = b"\x93NUMPY\x01\x00"
 
 KeyCheck = Callable[[list[str], np.ndarray], None]
@@ -109,49 +112,64 @@ def npy_header(rows: int, dim: int, dtype: str, length: int = HEADER_BYTES) -> b
     return _MAGIC + struct.pack("<H", length - len(_MAGIC) - 2) + text + b" " * pad + b"\n"
 
 
-def tsv_lines(path: Path, block: int = BLOCK) -> Iterator[tuple[int, bytes]]:
-    """(1-based line number, line without its line break) of every non-blank line, read in blocks."""
-    number = 0
-    rest = b""
-    with open(path, "rb") as handle:
+def tsv_lines(path: Path, block: int = BLOCK) -> Iterator[tuple[int, memoryview]]:
+    """(1-based line number, line without its line break) of every non-blank line, read in blocks.
+
+    Lines are views into a reused buffer (no copy per line): each is valid until the next one.
+    """
+    buf = bytearray(block)
+    keep = number = 0
+    with open(path, "rb", buffering=0) as handle:
         while True:
-            data = handle.read(block)
-            if not data:
-                break
-            lines = (rest + data).split(b"\n") if rest else data.split(b"\n")
-            rest = lines.pop()
-            for line in lines:
-                number += 1
-                line = line.rstrip(b"\r")
-                if line and not line.isspace():
-                    yield number, line
-    if rest and not rest.isspace():
-        yield number + 1, rest.rstrip(b"\r")
+            if keep == len(buf):  # a line longer than the buffer: a larger buffer
+                buf = buf + bytearray(len(buf))
+            with memoryview(buf) as view:
+                got = handle.readinto(view[keep:])
+                end = keep + got
+                pos = 0
+                while pos < end:
+                    nl = buf.find(b"\n", pos, end)
+                    if nl < 0:
+                        if got:
+                            break
+                        nl = end  # the last line has no line break
+                    number += 1
+                    stop = nl - 1 if nl > pos and buf[nl - 1] == 13 else nl
+                    if stop - pos > 64 or buf[pos:stop].strip():
+                        yield number, view[pos:stop]
+                    pos = nl + 1
+            if not got:
+                return
+            buf[: end - pos] = buf[pos:end]
+            keep = end - pos
 
 
-def _decode(field: bytes, tsv: Path, number: int) -> bytes:
-    try:
-        if sys.version_info >= (3, 11):
-            return binascii.a2b_base64(field, strict_mode=True)
-        import base64
-
-        return base64.b64decode(field, validate=True)
-    except (binascii.Error, ValueError):
-        raise DataError("features are not valid base64", path=tsv, line=number, field="features") from None
-
-
-def _check_fields(fields: list[bytes], tsv: Path, number: int) -> str:
-    if len(fields) != len(TSV_FIELDS):
-        raise DataError(f"expected {len(TSV_FIELDS)} tab-separated fields, got {len(fields)}", path=tsv, line=number)
+def _fields(line: memoryview, tsv: Path, number: int) -> tuple[str, memoryview]:
+    """The row's key ``scan_viewpoint`` (its five small fields checked) and a view of its features field."""
+    parts = line[:HEAD].tobytes().split(b"\t", 5)
+    if len(parts) < len(TSV_FIELDS):
+        count = line.tobytes().count(b"\t") + 1
+        raise DataError(f"expected {len(TSV_FIELDS)} tab-separated fields, got {count}", path=tsv, line=number)
     for k in (0, 1):
-        if not fields[k] or not fields[k].isascii():
+        if not parts[k] or not parts[k].isascii():
             raise DataError("empty or non-ASCII identifier", path=tsv, line=number, field=TSV_FIELDS[k])
     for k in (2, 3, 4):
         try:
-            float(fields[k])
+            float(parts[k])
         except ValueError:
-            raise DataError(f"not a number: {fields[k][:20]!r}", path=tsv, line=number, field=TSV_FIELDS[k]) from None
-    return f"{fields[0].decode()}_{fields[1].decode()}"
+            raise DataError(f"not a number: {parts[k][:20]!r}", path=tsv, line=number, field=TSV_FIELDS[k]) from None
+    return f"{parts[0].decode()}_{parts[1].decode()}", line[sum(len(p) for p in parts[:5]) + 5:]
+
+
+def _decode(field: memoryview, tsv: Path, number: int) -> bytes:
+    try:
+        return pybase64.b64decode(field, validate=True)
+    except (binascii.Error, ValueError):
+        tabs = field.tobytes().count(b"\t")
+        if tabs:
+            count = len(TSV_FIELDS) + tabs
+            raise DataError(f"expected {len(TSV_FIELDS)} tab-separated fields, got {count}", path=tsv, line=number) from None
+        raise DataError("features are not valid base64", path=tsv, line=number, field="features") from None
 
 
 def convert_tsv(
@@ -181,12 +199,11 @@ def convert_tsv(
                                                 disable=not progress, file=sys.stderr, dynamic_ncols=True) as bar:
             out.write(npy_header(0, dim, dtype))  # rewritten with the row count at the end
             for number, line in tsv_lines(tsv):
-                fields = line.split(b"\t")
-                key = _check_fields(fields, tsv, number)
+                key, field = _fields(line, tsv, number)
                 if key in seen:
                     raise DataError(f"duplicate row for {key} (first on line {seen[key]})", path=tsv, line=number,
                                     field="viewpointId")
-                raw = _decode(fields[5], tsv, number)
+                raw = _decode(field, tsv, number)
                 if len(raw) != row_floats * 4:
                     raise DataError(f"expected {VIEWS}x{dim} floats, got {len(raw) / 4:g}", path=tsv, line=number,
                                     field="features")
