@@ -1,17 +1,23 @@
-"""Time to build COM, COM-RO and COM-WS (PMI) for a 90-house world: toolkit vs a direct Python loop.
+"""Time to build COM, COM-RO and COM-WS (PMI) for a 90-house world: toolkit vs two baselines.
 
-Both start from the same parsed ``House`` objects and the same loaded GloVe vectors (the GloVe load
-is excluded from both timings) and apply the same definitions (com.md §2-§5). The baseline is the
-straightforward implementation: per house, per region, a Python set of object types, then a nested
-loop over every ordered pair adding 1; room-object counts per region and type; PMI + logistic and
-clipping as a loop over all N x N entries; COM-WS similarities pair by pair with gensim's
-``n_similarity``. The toolkit result is checked to equal the baseline before timing is reported.
+All three start from the same parsed ``House`` objects and the same loaded GloVe vectors (the GloVe
+load is excluded from every timing) and apply the same definitions (com.md §2-§5).
+
+- **Seed-script baseline** (what the dissertation's scripts do): per house, per region, a Python
+  set of object types, then a nested loop over every ordered pair adding 1; room-object counts per
+  region and type; PMI + logistic as a loop over all N x N entries; COM-WS similarities pair by
+  pair with gensim's ``n_similarity`` (102,400 calls at N = 320).
+- **Strong baseline** (what a competent user writes in an afternoon): the same counting loops, but
+  PMI + logistic vectorised in numpy and COM-WS as one matrix product of the unit mean word
+  vectors.
+
+Both baselines are checked to equal the toolkit before the times and both ratios are printed.
 
 The world is ``vnla_tools.world.make.make_world``'s 90 houses (written, then read back with
 ``read_house``), or with ``--world synthetic`` (or without the world module) 90 in-memory houses
 with Matterport-like sizes (15-45 regions, 5-60 objects per region) drawn from ``--seed``.
 
-    python benchmarks/com_speed.py [--seed 0] [--repeats 3] [--world make|synthetic]
+    python benchmarks/com_speed.py [--seed 0] [--repeats 3] [--world make|synthetic] [--data ROOT]
 """
 
 from __future__ import annotations
@@ -138,6 +144,34 @@ def loop_ws(vectors: KeyedVectors) -> list[list[float]]:
     return loop_pmi([[max(s, 0.0) for s in row] for row in sims])
 
 
+def numpy_pmi(counts) -> np.ndarray:
+    """PMI + logistic over all entries at once (1 on the diagonal, 0 where the count is 0)."""
+    c = np.asarray(counts, dtype=np.float64)
+    diag = np.diag(c).copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_p = np.log(diag / diag.sum())
+        v = np.log(c / (c.sum() - diag.sum())) - (log_p[:, None] + log_p[None, :])
+        out = np.where(c != 0, 1.0 / (1.0 + np.exp(-v)), 0.0)
+    np.fill_diagonal(out, 1.0)
+    return out
+
+
+def numpy_ws(vectors: KeyedVectors) -> np.ndarray:
+    """COM-WS: n_similarity of every pair as one product of the unit mean vectors, clipped at 0, then PMI."""
+    labels = accepted_objects() + com_room_words()
+    means = np.stack([np.mean([vectors[w] for w in label.split(" ")], axis=0) for label in labels]).astype(np.float64)
+    means /= np.linalg.norm(means, axis=1, keepdims=True)
+    return numpy_pmi(np.maximum(means @ means.T, 0.0))
+
+
+def strong_baseline(houses: list[House], vectors: KeyedVectors) -> dict[str, np.ndarray]:
+    return {
+        "com": numpy_pmi(loop_counts(houses, with_rooms=False)),
+        "ro": numpy_pmi(loop_counts(houses, with_rooms=True)),
+        "ws": numpy_ws(vectors),
+    }
+
+
 def baseline(houses: list[House], vectors: KeyedVectors) -> dict[str, list[list[float]]]:
     return {
         "com": loop_pmi(loop_counts(houses, with_rooms=False)),
@@ -165,22 +199,33 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="runs of each side; the best time counts")
     parser.add_argument("--world", choices=["make", "synthetic"], default="make",
                         help="houses from make_world (written and read back as .house files) or built in memory")
+    parser.add_argument("--data", type=Path, default=None,
+                        help="read the houses of this data root instead (e.g. /tmp/scale/root: make_world 90, seed 0)")
     args = parser.parse_args()
 
-    houses, source = world_houses(args.seed, args.world)
+    if args.data is not None:
+        paths = sorted(args.data.glob("v1/scans/*/house_segmentations/*.house"))
+        houses, source = [read_house(p) for p in paths], f"the .house files of {args.data}"
+    else:
+        houses, source = world_houses(args.seed, args.world)
     n_regions = sum(len(h.regions) for h in houses)
     n_objects = sum(len(h.objects) for h in houses)
     print(f"world: {len(houses)} houses, {n_regions} regions, {n_objects} objects from {source}")
     vectors = load_glove()  # excluded from both timings
     fast_time, fast = best_of(args.repeats, toolkit, houses, vectors)
+    strong_time, strong = best_of(args.repeats, strong_baseline, houses, vectors)
     loop_time, slow = best_of(args.repeats, baseline, houses, vectors)
     for variant in fast:
         worst = float(np.max(np.abs(fast[variant] - np.asarray(slow[variant]))))
-        print(f"  {variant}: {fast[variant].shape[0]}x{fast[variant].shape[1]}, max |toolkit - loop| = {worst:.2e}")
-        assert worst < 1e-6, f"{variant} differs from the loop"
+        worst_strong = float(np.max(np.abs(fast[variant] - strong[variant])))
+        print(f"  {variant}: {fast[variant].shape[0]}x{fast[variant].shape[1]}, max |toolkit - loop| = {worst:.2e}, "
+              f"max |toolkit - strong| = {worst_strong:.2e}")
+        assert worst < 1e-6 and worst_strong < 1e-6, f"{variant} differs from a baseline"
     print(f"toolkit (com+ro+ws, pmi): {fast_time:.3f} s")
-    print(f"python loop (com+ro+ws, pmi): {loop_time:.3f} s")
-    print(f"speed-up: {loop_time / fast_time:.1f}x (best of {args.repeats} each; target >= 20x; GloVe load excluded)")
+    print(f"strong baseline (counting loops + numpy PMI + one product for WS): {strong_time:.3f} s")
+    print(f"seed-script baseline (loops, pairwise n_similarity): {loop_time:.3f} s")
+    print(f"speed-up vs the seed-script baseline: {loop_time / fast_time:.1f}x (target >= 20x); "
+          f"vs the strong baseline: {strong_time / fast_time:.1f}x (best of {args.repeats} each; GloVe load excluded)")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,9 @@ Usage: ``python benchmarks/gen_mp_speed.py [--data DIR] [--sample 200] [--worker
    ones the project evaluated (house order, lexicographic pairs) and its time is extrapolated per
    candidate to the project's candidate count (said so in the output). Its decisions are compared
    with the project's on the sample.
+4. Strong baseline, same sample: the same script with every shortest path computed once per scan
+   (``nx.all_pairs_dijkstra_path``, timed with it) instead of a fresh ``nx.shortest_path`` at every
+   teacher step and path check. Both ratios are printed.
 """
 
 from __future__ import annotations
@@ -86,10 +89,13 @@ class NaiveHouse:
         out.sort(key=lambda t: t[0])
         return [(v, 0.0, 0.0)] + [(j, rh, re) for _, j, rh, re in out]
 
+    def path(self, a: int, b: int) -> list[int]:
+        return nx.shortest_path(self.nx, a, b, weight="weight")
+
     def teacher(self, v: int, step: int, level: int, goal: int) -> tuple[int, int, int]:
         if v == goal:
             return (0, 0, 0)
-        nxt = nx.shortest_path(self.nx, v, goal, weight="weight")[1]
+        nxt = self.path(v, goal)[1]
         h, e = step * STEP, (level - 1) * STEP
         nav = self.navigable(v, h, e)
         for i, (j, rel_h, rel_e) in enumerate(nav[1:], start=1):
@@ -132,14 +138,25 @@ class NaiveHouse:
     def candidate(self, t1, t2) -> int:
         """Reason code (0 = valid) of one explicit candidate, the straightforward way."""
         for g1, g2 in itertools.product(t1.goals, t2.goals):
-            if len(nx.shortest_path(self.nx, t1.start, g1, weight="weight")) < 3:
+            if len(self.path(t1.start, g1)) < 3:
                 return REASON_CODE[START_ADJACENT]
-            if len(nx.shortest_path(self.nx, g1, g2, weight="weight")) < 3:
+            if len(self.path(g1, g2)) < 3:
                 return REASON_CODE[GOAL_ADJACENT]
             length = len(self.trajectory(t1.start, t1.heading, [g1, g2]))
             if not 10 <= length - 1 <= 50:
                 return REASON_CODE[WINDOW]
         return 0
+
+
+class PrecomputedHouse(NaiveHouse):
+    """The same script with every shortest path computed once per scan."""
+
+    def __init__(self, graph: NavGraph) -> None:
+        super().__init__(graph)
+        self.paths = dict(nx.all_pairs_dijkstra_path(self.nx, weight="weight"))
+
+    def path(self, a: int, b: int) -> list[int]:
+        return self.paths[a][b]
 
 
 def main() -> None:
@@ -172,16 +189,22 @@ def main() -> None:
         pairs = list(itertools.islice(itertools.combinations(range(n), 2), 4000))
         picks = rng.choice(len(pairs), size=min(per_house, len(pairs)), replace=False)
         sample.append((house, [pairs[p] for p in sorted(picks)]))
-    agree = total = 0
-    base_time = base_cpu = 0.0
+    agree = agree_strong = total = 0
+    base_time = base_cpu = strong_time = strong_cpu = 0.0
     for house, pairs in sample:
-        naive = NaiveHouse(house.graph)
         t, c = time.perf_counter(), time.process_time()
+        naive = NaiveHouse(house.graph)
         base = [naive.candidate(house.items[i], house.items[j]) for i, j in pairs]
         base_time += time.perf_counter() - t
         base_cpu += time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
+        pre = PrecomputedHouse(house.graph)
+        strong = [pre.candidate(house.items[i], house.items[j]) for i, j in pairs]
+        strong_time += time.perf_counter() - t
+        strong_cpu += time.process_time() - c
         mine = evaluate(HouseContext(house), np.array(pairs), _window())
         agree += int(sum(int(a == b) for a, b in zip(base, mine.tolist())))
+        agree_strong += int(sum(int(a == b) for a, b in zip(strong, mine.tolist())))
         total += len(pairs)
     per_candidate = base_time / total
     estimate = per_candidate * candidates
@@ -198,9 +221,26 @@ def main() -> None:
           f"{estimate:,.0f} s wall, {estimate_cpu:,.0f} s CPU, plus json.dumps(indent=4) of {tasks:,} tasks "
           f"{write_wall:,.0f} s wall (sampled on {len(built)} tasks; not run in full: extrapolated)")
     print(f"baseline agrees with the project on {agree}/{total} sampled candidates")
+    # The strong baseline's per-scan path tables serve every candidate of the scan: its per-house
+    # cost is counted once per house of the project's run, its per-candidate cost per candidate.
+    n_houses = len(sample)
+    setup_wall = setup_cpu = 0.0
+    for house, _ in sample:
+        t, c = time.perf_counter(), time.process_time()
+        PrecomputedHouse(house.graph)
+        setup_wall += time.perf_counter() - t
+        setup_cpu += time.process_time() - c
+    strong_estimate = (strong_time - setup_wall) / total * candidates + setup_wall / n_houses * row["houses"]
+    strong_estimate_cpu = (strong_cpu - setup_cpu) / total * candidates + setup_cpu / n_houses * row["houses"]
+    print(f"strong baseline (paths precomputed once per scan): {total} sampled candidates in {strong_time:.1f} s wall "
+          f"(of which {setup_wall:.1f} s path tables for {n_houses} houses); extrapolated: {strong_estimate:,.0f} s wall, "
+          f"{strong_estimate_cpu:,.0f} s CPU; agrees with the project on {agree_strong}/{total}")
     print(f"speed-up end to end: {(estimate + write_wall) / wall:,.0f}x wall, {(estimate_cpu + write_cpu) / max(cpu, 1e-9):,.0f}x CPU; "
           f"candidate checks alone vs the project's whole run: {estimate / wall:,.0f}x wall, {estimate_cpu / max(cpu, 1e-9):,.0f}x CPU "
           f"(target >= 20x; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    print(f"speed-up vs the strong baseline end to end: {(strong_estimate + write_wall) / wall:,.1f}x wall, "
+          f"{(strong_estimate_cpu + write_cpu) / max(cpu, 1e-9):,.1f}x CPU; candidate checks alone: "
+          f"{strong_estimate / wall:,.1f}x wall")
     if args.all_splits:
         wall0 = time.perf_counter()
         full = generate_mp(root, MpOptions(task_type="explicit", workers=args.workers), progress=False)
