@@ -95,7 +95,7 @@ class Rollout(nn.Module):
             new_ctx = torch.cat([new_ctx, new_ctx.new_zeros(new_ctx.shape[0], pad, new_ctx.shape[2])], dim=1)
             new_mask = torch.cat([new_mask, new_mask.new_ones(new_mask.shape[0], pad)], dim=1)
         index = (torch.from_numpy(rows).to(ctx.device),)
-        return ctx.index_put(index, new_ctx), mask.index_put(index, new_mask)
+        return ctx.index_put(index, new_ctx.to(ctx.dtype)), mask.index_put(index, new_mask)  # autocast may differ
 
     def forward(self, batch: EpisodeBatch, mode: RolloutMode, generator: torch.Generator, rng: np.random.Generator) -> RolloutResult:
         """Roll ``batch`` out to the end; returns the summed loss when ``mode.compute_loss``."""
