@@ -129,6 +129,55 @@ def test_ddp_two_gloo_processes_share_weights_after_a_step(tiny, tmp_path):
     assert not torch.equal(a, result["before"])
 
 
+def _ddp_train_worker(rank: int, world: int, port: int, root_path: str, config_file: str, run: str) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                      LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    from torch import distributed as dist
+
+    from vnla_tools.io.dataroot import DataRoot
+
+    train(load_config(config_file), DataRoot(Path(root_path)), Path(run), progress=False)
+    dist.destroy_process_group()
+
+
+DDP_ITERS = 12
+
+
+def test_ddp_two_processes_match_one_process_with_the_same_global_batch(tiny, tmp_path):
+    """A 2-process run (gloo) of N iterations validates like a 1-process run of the same global batches.
+
+    Not bit-equal, by construction (docs/agent.md): each rank draws its episodes' help budgets
+    from its own generator, and DDP averages the two ranks' per-step mean losses (each rank stops
+    when its own half of the batch is done) instead of taking one mean over the whole batch.
+    Teacher navigation feedback and no dropout leave those two differences as the only ones.
+    """
+    root, _ = tiny
+    config_file = tmp_path / "ddp.json"
+    config_file.write_text(json.dumps({**TINY_CONFIG, "n_iters": DDP_ITERS, "log_every": DDP_ITERS,
+                                       "save_every": DDP_ITERS, "val_max_tasks": 0, "nav_feedback": "teacher",
+                                       "dropout_ratio": 0.0}))
+    config = load_config(config_file)
+    one = train(config, root, tmp_path / "one", progress=False).last_row
+    torch.multiprocessing.spawn(_ddp_train_worker, args=(2, _free_port(), str(root.path), str(config_file),
+                                                         str(tmp_path / "two")), nprocs=2)
+    two = dict(zip(*[r.split(",") for r in (tmp_path / "two" / "metrics.csv").read_text().split()[:2]]))
+    assert json.loads((tmp_path / "two" / "manifest.json").read_text())["world_size"] == 2
+    from vnla_tools.agent.data import AgentData
+    from vnla_tools.agent.trainer import Trainer
+
+    data = AgentData(root, config)
+    data.load_scans(["train", *config["val_splits"]])
+    fresh = Trainer(config, data, data.build_vocab(), torch.device("cpu"))
+    for split in config["val_splits"]:
+        start = fresh.validate(split)["loss"]
+        a, b = float(one[f"{split}_loss"]), float(two[f"{split}_loss"])
+        assert abs(a - b) < 0.05 * a and abs(a - b) < 0.25 * abs(start - a), (split, start, a, b)
+        assert abs(float(one[f"{split}_nav_error"]) - float(two[f"{split}_nav_error"])) < 1.0
+        for key in ("success", "oracle"):
+            assert abs(float(one[f"{split}_{key}"]) - float(two[f"{split}_{key}"])) <= 0.2
+
+
 def test_teacher_through_the_evaluator_succeeds_everywhere(tiny, tmp_path):
     root, config_file = tiny
     config = load_config(config_file)

@@ -10,7 +10,8 @@ Checkpoints are written to a temporary file and renamed, so a kill at any moment
 previous ``last.pt`` intact. ``last.pt`` holds the model, optimizer, iteration, best scores and
 every generator's state (data order, env budgets, nav sampling, dropout), so ``--resume``
 continues the same run. Under ``torchrun`` the rollout module is wrapped in
-DistributedDataParallel; rank 0 validates and writes.
+DistributedDataParallel; every rank draws the same global batch order and rolls out its share
+(every K-th task of the batch a 1-process run would roll out); rank 0 validates and writes.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ class Generators:
         dropout = torch.Generator(device=device)
         dropout.manual_seed(seed * 1000 + rank + 1)
         return cls(
-            order=np.random.default_rng([seed, rank, 0]),
+            order=np.random.default_rng([seed, 0, 0]),  # shared: every rank draws the same global batches
             env=np.random.default_rng([seed, rank, 1]),
             walk=np.random.default_rng([seed, rank, 2]),
             sample=torch.Generator().manual_seed(seed * 1000 + rank),
@@ -158,8 +159,7 @@ class Trainer:
         self.settings = EnvSettings.from_config(config)
         self.train_tasks = data.tasks("train")
         self.train_budgets = np.asarray(data.time_budgets(self.train_tasks, "train"))
-        per_rank = max(1, config["batch_size"] // world_size)
-        self.order = BatchOrder(len(self.train_tasks), per_rank, self.gens.order)
+        self.order = BatchOrder(len(self.train_tasks), config["batch_size"], self.gens.order)
         self.sim = data.simulator()
         self.iteration = 0
         self.best = {"val_seen": -1.0, "val_unseen": -1.0, "combined": -1.0}
@@ -175,7 +175,7 @@ class Trainer:
 
     def step(self) -> dict[str, float]:
         """One batch: rollout with loss, one Adam step. Returns loss parts and batch success."""
-        idx = self.order.next()
+        idx = self.order.next()[self.rank :: self.world_size]  # this rank's share of the global batch
         tasks = [self.train_tasks[i] for i in idx]
         batch = EpisodeBatch(self.sim, self.features, tasks, self.train_budgets[idx], self.settings, self.gens.env)
         for group in self.optimizer.param_groups:
