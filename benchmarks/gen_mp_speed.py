@@ -190,7 +190,7 @@ def main() -> None:
         picks = rng.choice(len(pairs), size=min(per_house, len(pairs)), replace=False)
         sample.append((house, [pairs[p] for p in sorted(picks)]))
     agree = agree_strong = total = 0
-    base_time = base_cpu = strong_time = strong_cpu = 0.0
+    base_time = base_cpu = strong_time = strong_cpu = setup_wall = setup_cpu = 0.0
     for house, pairs in sample:
         t, c = time.perf_counter(), time.process_time()
         naive = NaiveHouse(house.graph)
@@ -199,6 +199,9 @@ def main() -> None:
         base_cpu += time.process_time() - c
         t, c = time.perf_counter(), time.process_time()
         pre = PrecomputedHouse(house.graph)
+        setup_wall += time.perf_counter() - t
+        setup_cpu += time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
         strong = [pre.candidate(house.items[i], house.items[j]) for i, j in pairs]
         strong_time += time.perf_counter() - t
         strong_cpu += time.process_time() - c
@@ -221,20 +224,15 @@ def main() -> None:
           f"{estimate:,.0f} s wall, {estimate_cpu:,.0f} s CPU, plus json.dumps(indent=4) of {tasks:,} tasks "
           f"{write_wall:,.0f} s wall (sampled on {len(built)} tasks; not run in full: extrapolated)")
     print(f"baseline agrees with the project on {agree}/{total} sampled candidates")
-    # The strong baseline's per-scan path tables serve every candidate of the scan: its per-house
-    # cost is counted once per house of the project's run, its per-candidate cost per candidate.
+    # The strong baseline's per-scan path tables serve every candidate of the scan: their cost is
+    # counted once per house of the project's run, the candidate checks per candidate.
     n_houses = len(sample)
-    setup_wall = setup_cpu = 0.0
-    for house, _ in sample:
-        t, c = time.perf_counter(), time.process_time()
-        PrecomputedHouse(house.graph)
-        setup_wall += time.perf_counter() - t
-        setup_cpu += time.process_time() - c
-    strong_estimate = (strong_time - setup_wall) / total * candidates + setup_wall / n_houses * row["houses"]
-    strong_estimate_cpu = (strong_cpu - setup_cpu) / total * candidates + setup_cpu / n_houses * row["houses"]
+    strong_estimate = strong_time / total * candidates + setup_wall / n_houses * row["houses"]
+    strong_estimate_cpu = strong_cpu / total * candidates + setup_cpu / n_houses * row["houses"]
     print(f"strong baseline (paths precomputed once per scan): {total} sampled candidates in {strong_time:.1f} s wall "
-          f"(of which {setup_wall:.1f} s path tables for {n_houses} houses); extrapolated: {strong_estimate:,.0f} s wall, "
-          f"{strong_estimate_cpu:,.0f} s CPU; agrees with the project on {agree_strong}/{total}")
+          f"({strong_cpu:.1f} s CPU) plus {setup_wall:.1f} s wall ({setup_cpu:.1f} s CPU) of path tables for {n_houses} "
+          f"houses; extrapolated: {strong_estimate:,.0f} s wall, {strong_estimate_cpu:,.0f} s CPU; agrees with the "
+          f"project on {agree_strong}/{total}")
     print(f"speed-up end to end: {(estimate + write_wall) / wall:,.0f}x wall, {(estimate_cpu + write_cpu) / max(cpu, 1e-9):,.0f}x CPU; "
           f"candidate checks alone vs the project's whole run: {estimate / wall:,.0f}x wall, {estimate_cpu / max(cpu, 1e-9):,.0f}x CPU "
           f"(target >= 20x; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
