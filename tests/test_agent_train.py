@@ -172,10 +172,11 @@ def test_ddp_two_processes_match_one_process_with_the_same_global_batch(tiny, tm
     for split in config["val_splits"]:
         start = fresh.validate(split)["loss"]
         a, b = float(one[f"{split}_loss"]), float(two[f"{split}_loss"])
-        assert abs(a - b) < 0.05 * a and abs(a - b) < 0.25 * abs(start - a), (split, start, a, b)
-        assert abs(float(one[f"{split}_nav_error"]) - float(two[f"{split}_nav_error"])) < 1.0
+        # measured: 0.01 % apart, while another training seed moves the loss by 4-5 %
+        assert abs(a - b) < 0.005 * a and abs(a - b) < 0.05 * abs(start - a), (split, start, a, b)
+        assert abs(float(one[f"{split}_nav_error"]) - float(two[f"{split}_nav_error"])) < 0.5
         for key in ("success", "oracle"):
-            assert abs(float(one[f"{split}_{key}"]) - float(two[f"{split}_{key}"])) <= 0.2
+            assert abs(float(one[f"{split}_{key}"]) - float(two[f"{split}_{key}"])) <= 0.1
 
 
 def test_teacher_through_the_evaluator_succeeds_everywhere(tiny, tmp_path):

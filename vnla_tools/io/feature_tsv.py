@@ -34,6 +34,7 @@ import pybase64
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
+from vnla_tools.io.dataroot import default_cache_dir
 
 VIEWS = 36
 REAL_DIM = 2048
@@ -71,8 +72,6 @@ def store_paths(tsv: Path, dtype: str = "float32", cache_dir: Path | None = None
     if cache_dir is None and os.access(tsv.parent, os.W_OK):
         base = tsv.parent / f"{tsv.stem}{suffix}"
     else:
-        from vnla_tools.io.dataroot import default_cache_dir
-
         folder = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "features"
         stat = tsv.stat()
         key = hashlib.sha256(f"{tsv.resolve()}|{stat.st_size}|{stat.st_mtime_ns}".encode()).hexdigest()[:16]
