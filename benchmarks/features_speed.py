@@ -78,17 +78,18 @@ def main() -> None:
     print(f"TSV: {tsv} ({size / 1e9:.2f} GB); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"plain read of the TSV (warms the page cache): {plain_read(tsv):.1f} s")
     reference: dict[str, np.ndarray] = {}
-    naive = None
+    naive = naive_cpu = None
     if not args.skip_original:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         reference = original_reader(tsv)
-        naive = time.perf_counter() - start
-        print(f"original reader (csv + base64 into a dict, {len(reference):,} rows in RAM): {naive:.1f} s")
+        naive, naive_cpu = time.perf_counter() - start, time.process_time() - cpu
+        print(f"original reader (csv + base64 into a dict, {len(reference):,} rows in RAM): {naive:.1f} s "
+              f"({naive_cpu:.1f} s CPU)")
     shutil.rmtree(args.cache, ignore_errors=True)
     for dtype in args.dtype.split(","):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         store = RealFeatureStore(root, tsv, dtype=dtype, cache_dir=args.cache, progress=False)
-        first = time.perf_counter() - start
+        first, first_cpu = time.perf_counter() - start, time.process_time() - cpu
         npy_size = store.paths.npy.stat().st_size
         start = time.perf_counter()
         again = RealFeatureStore(root, tsv, dtype=dtype, cache_dir=args.cache, progress=False)
@@ -104,8 +105,8 @@ def main() -> None:
                     assert np.array_equal(got, reference[name]), name
                 else:
                     assert np.allclose(got, reference[name], rtol=1e-3, atol=1e-4), name
-        ratio = f"; {naive / first:.2f}x the original reader's speed" if naive else ""
-        print(f"toolkit {dtype}: first open (convert + validate + graph check) {first:.1f} s -> "
+        ratio = f"; {naive / first:.2f}x the original reader's speed ({naive_cpu / first_cpu:.2f}x in CPU time)" if naive else ""
+        print(f"toolkit {dtype}: first open (convert + validate + graph check) {first:.1f} s ({first_cpu:.1f} s CPU) -> "
               f"{npy_size / 1e9:.2f} GB .npy{ratio}")
         print(f"toolkit {dtype}: later open {reopen:.2f} s, reading every row of the memory map {read_all:.1f} s")
         del store, again
