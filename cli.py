@@ -10,10 +10,15 @@ from typing import Any, Callable
 
 import click
 
+import data_specs
 from vnla_tools import __version__
-from vnla_tools.errors import DataError
-from vnla_tools.io.dataroot import DataRoot, resolve_data_root
+from vnla_tools.errors import DataError, Interrupted
+from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot, resolve_data_root
+from vnla_tools.io.outputs import os_error_message
 from vnla_tools.threads import apply_thread_policy, limit_torch, resolve_threads
+
+CONFIG_NAMES = sorted(p.stem for p in (Path(data_specs.__file__).parent / "configs").glob("*.json"))
+RATE_KEYS = ("success_rate", "task_success_rate", "first_success_rate", "oracle_rate", "room_success_rate")
 
 
 def data_option(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -66,6 +71,11 @@ def root_of(data: Path | None, features_cache: Path | None = None, features_dtyp
     if features_cache is None and features_dtype == "float32":
         return root
     return replace(root, features_cache=features_cache, features_dtype=features_dtype)
+
+
+def percent(value: float) -> str:
+    """A rate in [0, 1] as the tables show it."""
+    return f"{100 * value:.1f} %"
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -145,11 +155,13 @@ def build_com_command(data: Path | None, variant: str, norm: str, split: str, ou
               help="Longest teacher trajectory allowed (VNLA's max_episode_length).")
 @click.option("--min-edges", type=int, default=2, show_default=True,
               help="Fewest shortest-path edges from the start to its nearest goal.")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder that receives <kind>/ (laid out like a data root) [default: the data root].")
 def gen_tasks_command(data: Path | None, seed: int, kinds: str, workers: int | None, scale: float | None,
-                      sizes: str | None, max_actions: int, min_edges: int) -> None:
+                      sizes: str | None, max_actions: int, min_edges: int, out: Path | None) -> None:
     """Generate the original AskNav / NoRoom datasets (five splits each) from the houses and graphs.
 
-    Writes <root>/<kind>/<kind>_{train,val_seen,val_unseen,test_seen,test_unseen}.json plus
+    Writes <out>/<kind>/<kind>_{train,val_seen,val_unseen,test_seen,test_unseen}.json plus
     <kind>_stats.{csv,md} and <kind>_manifest.json, all together, and prints the statistics.
     """
     from vnla_tools.tasks.original import DEFAULT_SCALE, TaskRules, generate_original_tasks, parse_sizes
@@ -158,7 +170,7 @@ def gen_tasks_command(data: Path | None, seed: int, kinds: str, workers: int | N
     per_house = parse_sizes(sizes, DEFAULT_SCALE if scale is None else scale)
     result = generate_original_tasks(
         root, seed=seed, kinds=[k.strip() for k in kinds.split(",") if k.strip()], tasks_per_house=per_house,
-        rules=TaskRules(max_actions=max_actions, min_edges=min_edges), workers=workers,
+        rules=TaskRules(max_actions=max_actions, min_edges=min_edges), workers=workers, out=out,
     )
     for kind, table in result.stats.items():
         click.echo(table)
@@ -190,12 +202,20 @@ def gen_tasks_command(data: Path | None, seed: int, kinds: str, workers: int | N
 @click.option("--max-candidates", type=int, default=None,
               help="Explicit: stop a house after this many candidates (default: no limit).")
 @click.option("--workers", type=int, default=1, show_default=True, help="Parallel processes (same output).")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder [default: <root>/mp/<type>[_<N>]]; train reads it with --tasks.")
+@click.option("--sources", "sources", type=click.Path(file_okay=False, exists=True, path_type=Path), default=None,
+              help="Folder holding the original asknav/ or noroom/ files (gen-tasks --out) [default: the data root].")
+@click.option("--compress", is_flag=True,
+              help="Write gzip task files (<kind>_<split>.json.gz, about 1/10 the size); every reader accepts them.")
 def gen_mp_command(data: Path | None, task_type: str, subtasks: int, seed: int, per_house_cap: int, eval_size: int,
                    splits: str | None, pairing: str, counts_final_stop: bool | None, window: tuple[int, int] | None,
-                   implicit_seen: str, dedupe: bool, max_candidates: int | None, workers: int) -> None:
+                   implicit_seen: str, dedupe: bool, max_candidates: int | None, workers: int, out: Path | None,
+                   sources: Path | None, compress: bool) -> None:
     """Generate multi-priority datasets from the original task files (run `vnla gen-tasks` first).
 
-    Writes <root>/mp/<type>[_<N>]/{asknav|noroom}_<split>.json, stats.csv and manifest.json together.
+    Writes <out>/{asknav|noroom}_<split>.json[.gz], stats.csv and manifest.json together. The default
+    world's explicit dataset takes about 765 MB as JSON (--compress: docs/multipriority.md).
     """
     from vnla_tools.tasks.mp_stats import stats_table
     from vnla_tools.tasks.multipriority import MpOptions, generate_mp
@@ -206,8 +226,9 @@ def gen_mp_command(data: Path | None, task_type: str, subtasks: int, seed: int, 
         splits=tuple(s.strip() for s in splits.split(",") if s.strip()) if splits else None, pairing=pairing,
         window_counts_final_stop=counts_final_stop, window=tuple(window) if window else None,
         implicit_seen=implicit_seen, dedupe=dedupe, max_candidates=max_candidates, workers=workers,
+        compress=compress,
     )
-    result = generate_mp(root, options)
+    result = generate_mp(root, options, out=out, sources=DataRoot(sources) if sources else None)
     for note in result.notes:
         click.echo(f"gen-mp: note: {note}", err=True)
     click.echo(stats_table(result.stats))
@@ -287,8 +308,9 @@ def check_sim(traces: Path, data: Path | None) -> None:
 @threads_option()
 @click.option("--runs", "runs", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help="Run folder, or a folder of runs (repeatable; default ./runs).")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"), show_default=True,
-              help="Report folder.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("vnla-report"),
+              show_default=True,
+              help="Report folder: new, empty, or written by an earlier `vnla report` (its report.json).")
 @click.option("--data", "data", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Data root for the episode maps of runs whose config names none.")
 @click.option("--radius", type=float, default=None, help="Success radius in metres (default: as evaluated, else 2.0).")
@@ -303,7 +325,10 @@ def check_sim(traces: Path, data: Path | None) -> None:
                    "with it --runs may be left out.")
 def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius: float | None,
                    comparison: str | None, maps: int, cells: str, dataset_stats: Path | None) -> None:
-    """Tables (Markdown, LaTeX, CSV), help-request figures, COM heatmaps, episode maps and index.md."""
+    """Tables (Markdown, LaTeX, CSV), help-request figures, COM heatmaps, episode maps and index.md.
+
+    Removes only files that an earlier report wrote into the same folder and nobody changed since.
+    """
     from vnla_tools.report.build import build_report
 
     result = build_report(list(runs) or None, out, data=data, radius=radius, comparison=comparison,
@@ -319,13 +344,17 @@ def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius:
 @threads_option(uses_torch=True)
 @data_option
 @click.option("--config", "config_name", default=None, metavar="NAME|FILE",
-              help="Config name in data_specs/configs (verbal_hard, verbal_easy, noroom, cpu_default) or a JSON file "
+              help=f"Config name in data_specs/configs ({', '.join(CONFIG_NAMES)}) or a JSON file "
                    "[default: cpu_default].")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Run folder [default: runs/<config>].")
+@click.option("--tasks", "tasks_dir", type=click.Path(file_okay=False, exists=True, path_type=Path), default=None,
+              help="Folder holding the config's <kind>_<split>.json files (gen-tasks/gen-mp --out) "
+                   "[default: the data root's asknav/, noroom/ or mp/<type>/].")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
-@click.option("--iters", type=int, default=None, help="Training iterations (overrides the config's n_iters).")
-@click.option("--seed", type=int, default=None, help="Seed (overrides the config's seed).")
+@click.option("--iters", type=int, default=None,
+              help="Training iterations [default: the config's n_iters; cpu_default 1500].")
+@click.option("--seed", type=int, default=None, help="Seed [default: the config's seed; cpu_default 1].")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
 @click.option("--force", is_flag=True, help="Start over even if --out already holds a run.")
 @click.option("--precision", type=click.Choice(["fp32", "bf16", "fp16"]), default="fp32", show_default=True,
@@ -333,10 +362,13 @@ def report_command(runs: tuple[Path, ...], out: Path, data: Path | None, radius:
 @click.option("--compile", "compile_model", is_flag=True,
               help="torch.compile the decoder step (falls back to eager with a warning if it fails).")
 @features_options
-def train_command(data: Path | None, config_name: str | None, out: Path | None, device: str, iters: int | None,
-                  seed: int | None, resume: bool, force: bool, precision: str, compile_model: bool,
+def train_command(data: Path | None, config_name: str | None, out: Path | None, tasks_dir: Path | None, device: str,
+                  iters: int | None, seed: int | None, resume: bool, force: bool, precision: str, compile_model: bool,
                   features_cache: Path | None, features_dtype: str) -> None:
-    """Train VNLA's agent (imitation learning with indirect intervention); torchrun gives DistributedDataParallel."""
+    """Train VNLA's agent (imitation learning with indirect intervention); torchrun gives DistributedDataParallel.
+
+    Ctrl-C (SIGINT) or SIGTERM saves checkpoints/last.pt after the current iteration; --resume continues.
+    """
     from vnla_tools.agent.accel import AccelOptions
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.trainer import train
@@ -344,8 +376,9 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
     config = load_config(config_name, {"n_iters": iters, "seed": seed})
     run_dir = out or Path("runs") / config["name"]
     summary = train(config, root_of(data, features_cache, features_dtype), run_dir, device=device, resume=resume,
-                    force=force, n_iters=iters, accel=AccelOptions(precision=precision, compile=compile_model))
-    best = ", ".join(f"{k} {v:.3f}" for k, v in summary.best.items())
+                    force=force, n_iters=iters, accel=AccelOptions(precision=precision, compile=compile_model),
+                    tasks_dir=tasks_dir)
+    best = ", ".join(f"{k} {percent(v)}" for k, v in summary.best.items())
     click.echo(f"train: {summary.iterations} iterations in {summary.wall_s:.0f} s -> {run_dir} (best success: {best})")
 
 
@@ -354,8 +387,8 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
 @data_option
 @click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Run folder of `vnla train` (its config and checkpoints); not needed for teacher / random-walk.")
-@click.option("--split", default="test_seen", show_default=True,
-              help="train, val_seen, val_unseen, test_seen or test_unseen (the name recorded with --tasks).")
+@click.option("--split", type=click.Choice(list(TASK_SPLITS)), default="test_seen", show_default=True,
+              help="Split to evaluate (with --tasks: the name recorded for that file).")
 @click.option("--seeds", "n_seeds", type=click.IntRange(1, 5), default=5, show_default=True,
               help="Number of seeds, the first N of 123 435 6757 867 983.")
 @click.option("--policy", type=click.Choice(["model", "teacher", "random-walk"]), default="model", show_default=True)
@@ -365,7 +398,8 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
               help="Evaluate on this task file instead of the data root's split file.")
 @click.option("--checkpoint", default=None, help="Checkpoint name (last, best_val_seen, ...) [default: by split].")
 @click.option("--config", "config_name", default=None, metavar="NAME|FILE",
-              help="Config for teacher / random-walk without --run [default: cpu_default].")
+              help="Config for teacher / random-walk without --run [default: the CPU preset of the --tasks file's "
+                   "type (cpu_mp_explicit, ...), else cpu_default].")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output folder [default: <run>/eval/<split>_<policy>_<ask> or runs/eval/...].")
 @click.option("--time-budget", type=click.Choice(["eval", "train", "max"]), default="eval", show_default=True,
@@ -379,17 +413,27 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
                      features_dtype: str) -> None:
     """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
     from vnla_tools.agent.config import load_config
-    from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, run_config
+    from vnla_tools.agent.evaluator import DEFAULT_SEEDS, config_for_tasks, evaluate, run_config
 
-    config = run_config(run_dir) if run_dir is not None else load_config(config_name)
+    if run_dir is not None:
+        config = run_config(run_dir)
+    elif config_name is None and tasks_file is not None:
+        config_name, task_type = config_for_tasks(tasks_file)
+        click.echo(f"evaluate: note: {task_type} task file, using config {config_name} "
+                   f"(episode length {load_config(config_name)['max_episode_length']}); --config to choose another",
+                   err=True)
+        config = load_config(config_name)
+    else:
+        config = load_config(config_name)
     metrics, out_dir = evaluate(
         root_of(data, features_cache, features_dtype), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds],
         policy=policy, ask_policy=ask_policy, out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,
         time_budget=time_budget,
     )
     mean = metrics["mean"]
-    shown = ", ".join(f"{k} {mean[k]:.3f}" for k in ("success_rate", "task_success_rate", "first_success_rate",
-                                                     "oracle_rate", "room_success_rate", "nav_error", "length", "steps") if mean.get(k) is not None)
+    units = {**{k: percent for k in RATE_KEYS}, "nav_error": lambda v: f"{v:.2f} m", "length": lambda v: f"{v:.2f} m",
+             "steps": lambda v: f"{v:.1f}"}
+    shown = ", ".join(f"{k} {render(mean[k])}" for k, render in units.items() if mean.get(k) is not None)
     click.echo(f"evaluate: {policy}/{metrics['ask_policy']} on {split}, {n_seeds} seeds: {shown} -> {out_dir}")
 
 
@@ -450,12 +494,29 @@ def reproduce_command(table: str, out: Path | None, data: Path | None, device: s
 # --- end of commands ---
 
 
+def close_progress_bars() -> None:
+    """Clear every open progress bar so that a message starts on a line of its own."""
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is not None:
+        for bar in list(getattr(tqdm.tqdm, "_instances", ())):
+            bar.close()
+
+
 def main() -> None:
     """Console entry point: bad input becomes a one-line error and exit status 1, never a traceback."""
     try:
         vnla.main(standalone_mode=False)
     except DataError as exc:
+        close_progress_bars()
         click.echo(f"vnla: error: {exc}", err=True)
+        sys.exit(1)
+    except Interrupted as exc:
+        close_progress_bars()
+        click.echo(f"vnla: {exc}", err=True)
+        sys.exit(130)
+    except OSError as exc:  # an output that the up-front checks could not foresee (disk full, vanished folder)
+        close_progress_bars()
+        click.echo(f"vnla: error: {os_error_message(exc)}", err=True)
         sys.exit(1)
     except click.exceptions.Abort:
         click.echo("vnla: aborted", err=True)

@@ -64,7 +64,7 @@ def test_report_writes_every_part(built) -> None:
     for png in out.rglob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     manifest = json.loads((out / "report.json").read_text())
-    assert sorted(manifest["files"]) == manifest["files"] and "index.md" in manifest["files"]
+    assert list(manifest["files"]) == sorted(manifest["files"]) and "index.md" in manifest["files"]
     assert not list(out.rglob("*.tmp"))
 
 

@@ -14,6 +14,7 @@ import this one without an import cycle.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vnla_tools.errors import DataError
+from vnla_tools.io.atomic import stale_temporaries
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import SPLITS, DataRoot
 from vnla_tools.io.house import House, read_house
@@ -54,7 +56,7 @@ class Problem:
         """The problem a DataError describes (``path`` when the error names no file; paths relative to ``root``)."""
         where = []
         if error.line is not None:
-            where.append(f"line {error.line}")
+            where.append(f"line {error.line}" + (f", column {error.column}" if error.column is not None else ""))
         if error.field is not None:
             where.append(f"field '{error.field}'")
         file = Path(error.path) if error.path else (Path(path) if path else None)
@@ -134,6 +136,8 @@ def _house_problems(root: DataRoot, scan: str, house: House, graph: NavGraph | N
 def check_houses(root: DataRoot) -> list[Problem]:
     """Every ``.house`` parses, its panoramas cover the graph's included viewpoints, and its
     ``panorama_to_region.txt`` (when present) parses and agrees with the house."""
+    if not root.connectivity_dir.is_dir():
+        return []  # check_connectivity reports the missing folder
     scans = [s for s in root.scans() if root.house_file(s).exists() or root.panorama_to_region_file(s).exists()]
     if not scans:
         return []
@@ -258,7 +262,21 @@ def check_features(root: DataRoot) -> list[Problem]:
     return problems
 
 
-CHECKERS: list[Checker] = [check_connectivity, check_splits, check_houses, check_task_files, check_features]
+def check_temporaries(root: DataRoot) -> list[Problem]:
+    """Temporary files of killed writers (``.<name>.<host>-<pid>.<random>.tmp``) anywhere in the root."""
+    problems = []
+    for folder, _, files in sorted(os.walk(root.path)):
+        if not any(name.endswith(".tmp") for name in files):
+            continue
+        for path in stale_temporaries(folder):
+            size = path.stat().st_size if path.exists() else 0
+            problems.append(Problem(_rel(root, path), "", f"temporary file of a killed writer ({size / 1e6:.1f} MB); "
+                                    "the next write into this folder removes it"))
+    return problems
+
+
+CHECKERS: list[Checker] = [check_connectivity, check_splits, check_houses, check_task_files, check_features,
+                           check_temporaries]
 EXTRA_CHECKERS: list[str] = ["vnla_tools.tasks.mp_filters:check_mp_tasks"]  # "package.module:function" entries, imported when validation runs
 
 

@@ -198,6 +198,12 @@ def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule
     if settings is None:
         return None
     source = settings.source(root)
+    pt = source if source.suffix == ".pt" else Path(f"{source}.pt")
+    if not pt.is_file():
+        hint = (f"`vnla build-com --variant {settings.variant} --norm {settings.norm}"
+                + (f" --data {root.path}" if root is not None else "")
+                + (f" --out {pt.with_suffix('')}`" if settings.path is not None else "`"))
+        raise DataError(f"the config's COM matrix is missing; build it first with {hint}", path=pt, field="com")
     matrix, labels = load_com(source)
     return ComModule(
         config["img_feature_size"],

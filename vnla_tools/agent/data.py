@@ -11,13 +11,14 @@ from typing import Any, Sequence
 import numpy as np
 
 from vnla_tools.agent.multipriority import MP_TOKENS, file_task_kind, mix_training_tasks, mp_task_file
-from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, load_tasks, train_time_budget
+from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, tasks_from_items, train_time_budget
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import open_feature_store
 from vnla_tools.io.panorama_regions import panorama_region_table
+from vnla_tools.io.tasks import check_viewpoints, read_tasks, resolve_task_file
 from vnla_tools.nav.sim import NUM_VIEWS, BatchSimulator, NavTables
 
 
@@ -58,13 +59,16 @@ class DenseFeatures:
 class AgentData:
     """Lazy access to one data root for a config (task kind, feature size, episode length)."""
 
-    def __init__(self, root: DataRoot, config: dict[str, Any], task_files: dict[str, Path] | None = None) -> None:
+    def __init__(self, root: DataRoot, config: dict[str, Any], task_files: dict[str, Path] | None = None,
+                 tasks_dir: Path | None = None) -> None:
         self.root = root
         self.config = config
         self.kind = config["task_kind"]
         self.task_files = dict(task_files or {})
+        self.tasks_dir = None if tasks_dir is None else Path(tasks_dir)
         self._tasks: dict[str, list[AgentTask]] = {}
-        self._graphs: dict[str, NavGraph] = {}
+        self._graphs: dict[str, NavGraph] = {}  # the simulator's scans, in the order they were added
+        self._loaded: dict[str, NavGraph] = {}  # every graph read for a task file
         self._tables: NavTables | None = None
         self._rooms: dict[str, tuple[dict[str, str], dict[str, int]]] = {}
 
@@ -72,25 +76,39 @@ class AgentData:
         if split in self.task_files:
             return self.task_files[split]
         if self.config.get("mp_tasks"):
-            return mp_task_file(self.root, self.config, split)
-        return self.root.task_file(self.kind, split)
+            return mp_task_file(self.root, self.config, split, self.tasks_dir)
+        path = self.root.task_file(self.kind, split)
+        return resolve_task_file(path if self.tasks_dir is None else self.tasks_dir / path.name)
 
     def mixes_original(self, split: str) -> bool:
         """Whether ``split`` mixes original training episodes into the multi-priority ones (``mix_original``)."""
         return split == "train" and bool(self.config.get("mix_original")) and split not in self.task_files
 
     def tasks(self, split: str) -> list[AgentTask]:
+        """The split's episodes; every scan and viewpoint of the file is checked against the graphs."""
         if split not in self._tasks:
             path = self.task_file(split)
-            tasks = load_tasks(path, file_task_kind(path, self.kind))
-            if not tasks:
-                raise DataError("task file holds no tasks", path=path)
+            tasks = self._read(path, file_task_kind(path, self.kind))
             if self.mixes_original(split):
-                original = load_tasks(self.root.task_file(self.kind, split), self.kind)
+                original = self._read(resolve_task_file(self.root.task_file(self.kind, split)), self.kind)
                 tasks = mix_training_tasks(tasks, original, float(self.config["mix_original"]),
                                            int(self.config["mix_total"]), int(self.config["seed"]))
             self._tasks[split] = tasks
         return self._tasks[split]
+
+    def _read(self, path: Path, kind: str) -> list[AgentTask]:
+        """Episodes of one task file, every scan and viewpoint checked against the graphs first."""
+        items = read_tasks(path)
+        if not items:
+            raise DataError("task file holds no tasks", path=path)
+        for scan in sorted({item["scan"] for item in items} - set(self._loaded)):
+            if self.root.connectivity_file(scan).exists():
+                self._loaded.update(load_graphs(self.root, [scan]))
+        check_viewpoints(items, self._loaded, path)
+        try:
+            return tasks_from_items(items, kind)
+        except DataError as exc:
+            raise DataError(exc.message, path=path, field=exc.field) from None
 
     def manifest(self, splits: Sequence[str]) -> dict[str, Any]:
         """Data manifest: the data root, the SHA-256 of every task file used (and a float16 feature store)."""
@@ -109,7 +127,7 @@ class AgentData:
         """Load the graphs of every scan used by ``splits`` and build the shared simulator tables."""
         scans = sorted({t.scan for s in splits for t in self.tasks(s)} - set(self._graphs))
         if scans:
-            self._graphs.update(load_graphs(self.root, scans))
+            self._graphs.update({scan: self._loaded[scan] for scan in scans})
             self._tables = NavTables.build(self._graphs)
             self.__dict__.pop("features", None)  # rebuild the dense table for the new scans
 

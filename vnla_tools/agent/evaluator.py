@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from vnla_tools.agent.config import DEFAULTS, validate_config
+from vnla_tools.agent.config import DEFAULT_CONFIG, DEFAULTS, config_names, validate_config
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.data import AgentData
@@ -31,6 +31,8 @@ from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_output, write_json
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.outputs import check_output_dir
+from vnla_tools.io.tasks import parse_task_json, read_task_text
 from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.metrics import check_trajectory_edges, jsonable, summarize, summarize_seeds
 
@@ -209,7 +211,11 @@ def evaluate(
     ask_policy = ask_policy or ("learned" if policy == "model" else "none")
     if ask_policy not in ASK_POLICIES:
         raise DataError(f"unknown ask policy '{ask_policy}' (expected {', '.join(ASK_POLICIES)})", field="ask_policy")
-    data = AgentData(root, config, {split: Path(tasks_file)} if tasks_file else None)
+    if out_dir is None:
+        base = run_dir / "eval" if run_dir is not None else Path("runs") / "eval"
+        out_dir = base / f"{split}_{policy}_{ask_policy}"
+    check_output_dir(out_dir, what="evaluation output folder")
+    data = AgentData(root, config, _task_files(split, tasks_file))
     data.load_scans([split])
     dev = torch.device(device)
     info: dict[str, Any] = {"split": split, "policy": policy, "ask_policy": ask_policy, "tasks_file": str(data.task_file(split)), "time_budget": time_budget}
@@ -240,11 +246,58 @@ def evaluate(
     bar.close()
     check_trajectory_edges(episodes_frame(rows), data.graphs)  # every recorded step must be a graph edge
     info["wall_s"] = round(time.perf_counter() - start, 3)
-    if out_dir is None:
-        base = run_dir / "eval" if run_dir is not None else Path("runs") / "eval"
-        out_dir = base / f"{split}_{policy}_{ask_policy}"
     metrics = write_results(rows, Path(out_dir), config["success_radius"], info)
     return metrics, Path(out_dir)
+
+
+def _task_files(split: str, tasks_file: Path | None) -> dict[str, Path] | None:
+    """``--tasks FILE`` for ``split``; its sibling ``<kind>_train.json`` (if any) for the time-budget table."""
+    if tasks_file is None:
+        return None
+    files = {split: Path(tasks_file)}
+    prefix = Path(tasks_file).name.split("_", 1)[0]
+    sibling = Path(tasks_file).with_name(f"{prefix}_train.json")
+    if split != "train" and prefix in ("asknav", "noroom") and sibling.is_file():
+        files["train"] = sibling
+    return files
+
+
+def first_task(path: Path) -> dict[str, Any]:
+    """The first item of a task file, decoded without parsing the rest (task files reach hundreds of MB)."""
+    text = read_task_text(path)
+    start = text.find("[")
+    decoder = json.JSONDecoder()
+    try:
+        position = start + 1
+        while position < len(text) and text[position].isspace():
+            position += 1
+        item, _ = decoder.raw_decode(text, position)
+    except ValueError:  # not a list of objects: the full parse names the problem and its place
+        items = parse_task_json(path)
+        return items[0] if items and isinstance(items[0], dict) else {}
+    return item if isinstance(item, dict) else {}
+
+
+def config_for_tasks(path: Path) -> tuple[str, str]:
+    """(shipped config name, task type) fitting a task file: the CPU preset of its multi-priority type
+    (episode length and nav head), ``cpu_default`` for original tasks."""
+    item = first_task(Path(path))
+    if "goal_viewpoints_per_subtask" in item:
+        n = int(item.get("num_subtasks") or len(item["goal_viewpoints_per_subtask"]))
+        rooms = item.get("end_region_name_per_subtask") or []
+        task_type = "explicit" if rooms and all(rooms) and not Path(path).name.startswith("noroom_") else "noroom"
+        name = f"cpu_mp_{task_type}_{n}"
+        if name not in config_names():
+            raise DataError(f"no shipped config for {n}-subtask {task_type} tasks; choose one with --config",
+                            path=path)
+        return name, f"{task_type} ({n} subtasks)"
+    if "first_goal_viewpoints" in item:
+        if "long_path_length" in item:
+            return "cpu_mp_implicit", "implicit"
+        if Path(path).name.startswith("noroom_") or not item.get("first_end_region_name"):
+            return "cpu_mp_noroom", "noroom multi-priority"
+        return "cpu_mp_explicit", "explicit"
+    return DEFAULT_CONFIG, "original"
 
 
 def run_config(run_dir: Path) -> dict[str, Any]:

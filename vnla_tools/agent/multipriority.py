@@ -25,6 +25,7 @@ import numpy as np
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.tasks import resolve_task_file
 from vnla_tools.metrics import ordered_completion_steps
 
 MP_TOKENS = ("first", "then")
@@ -41,8 +42,8 @@ def check_mp_tasks(value: Any) -> None:
         )
 
 
-def mp_task_file(root: DataRoot, config: dict[str, Any], split: str) -> Path:
-    """Task file of ``split`` for a multi-priority config.
+def mp_task_file(root: DataRoot, config: dict[str, Any], split: str, tasks_dir: str | Path | None = None) -> Path:
+    """Task file of ``split`` for a multi-priority config (in ``tasks_dir`` instead of ``<root>/mp/<mp_tasks>``).
 
     NoRoom-MP has test splits only (datasets.md §5); its ``train`` split — read only for the
     evaluation time-budget table — is the explicit folder's training file (with the same number of
@@ -51,9 +52,10 @@ def mp_task_file(root: DataRoot, config: dict[str, Any], split: str) -> Path:
     """
     folder = config["mp_tasks"]
     prefix = "noroom" if folder.startswith("noroom") else "asknav"
-    path = root.mp_dir(folder) / f"{prefix}_{split}.json"
+    base = Path(tasks_dir) if tasks_dir is not None else root.mp_dir(folder)
+    path = resolve_task_file(base / f"{prefix}_{split}.json")
     if split == "train" and prefix == "noroom" and not path.exists():
-        return root.mp_dir(folder.replace("noroom", "explicit", 1)) / f"asknav_{split}.json"
+        return resolve_task_file(root.mp_dir(folder.replace("noroom", "explicit", 1)) / f"asknav_{split}.json")
     return path
 
 

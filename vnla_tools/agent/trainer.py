@@ -39,10 +39,12 @@ from vnla_tools.agent.com_module import com_manifest
 from vnla_tools.agent.multipriority import selection_score
 from vnla_tools.agent.rollout import Rollout, RolloutMode
 from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
+from vnla_tools.agent.interrupt import StopRequest, stop_on_signals
 from vnla_tools.agent.warm_start import warm_start
-from vnla_tools.errors import DataError
+from vnla_tools.errors import DataError, Interrupted
 from vnla_tools.io.atomic import write_json, write_text
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.outputs import check_output_dir
 
 CHECKPOINT_NAMES = ("last", "best_val_seen", "best_val_unseen", "best_combined")
 CSV_FIELDS = ("iteration", "elapsed_s", "lr", "train_loss", "train_nav_loss", "train_ask_loss", "train_success")
@@ -294,12 +296,17 @@ def train(
     n_iters: int | None = None,
     on_log: Callable[[dict[str, Any]], None] | None = None,
     accel: AccelOptions | None = None,
+    tasks_dir: Path | None = None,
 ) -> TrainSummary:
     """Train a model on ``root`` with ``config`` into ``run_dir`` (see module docstring).
 
     With ``resume`` the run's saved config is used; ``n_iters`` (if given) extends or shortens it.
     ``accel``: precision, torch.compile and the device-resident feature table (``agent/accel.py``).
+    ``tasks_dir`` holds the config's task files instead of the data root. SIGINT or SIGTERM saves
+    ``last.pt`` after the current iteration and raises :class:`~vnla_tools.errors.Interrupted`.
     """
+    run_dir = Path(run_dir)
+    check_output_dir(run_dir, what="run folder")
     if device == "cuda":
         if not torch.cuda.is_available():
             raise DataError("--device cuda but no CUDA device is available", field="device")
@@ -309,7 +316,6 @@ def train(
     else:
         dev = torch.device("cpu")
     rank, world = _distributed(device)
-    run_dir = Path(run_dir)
     ckpt_dir = run_dir / "checkpoints"
     last_path = ckpt_dir / "last.pt"
     state = None
@@ -320,7 +326,7 @@ def train(
             config["n_iters"] = n_iters
     elif last_path.exists() and not force:
         raise DataError("run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir)
-    data = AgentData(root, config)
+    data = AgentData(root, config, tasks_dir=tasks_dir)
     splits = ["train"] + list(config["val_splits"])
     data.load_scans(splits)
     vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
@@ -346,8 +352,26 @@ def train(
     writer = _tensorboard(run_dir) if rank == 0 else None
     start = time.perf_counter()
     elapsed0 = float(log_rows[-1]["elapsed_s"]) if log_rows else 0.0
-    running: dict[str, float] = {}
+    running: dict[str, float] = dict(state.get("running", {})) if state is not None else {}
     bar = _progress(config["n_iters"], trainer.iteration, enabled=progress and rank == 0)
+    with stop_on_signals(enabled=world == 1) as stop:
+        hint = f"vnla train --data {root.path} --out {run_dir}" + (f" --tasks {tasks_dir}" if tasks_dir else "")
+        _loop(trainer, config, running, bar, stop, log_rows, csv_path, fields, ckpt_dir, last_path, writer,
+              on_log, elapsed0, start, rank, world, f"{hint} --resume")
+    bar.close()
+    if rank == 0:
+        state = trainer.state()
+        state["finished"] = True
+        save_checkpoint(state, last_path)
+    return TrainSummary(run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {})
+
+
+def _loop(trainer: Trainer, config: dict[str, Any], running: dict[str, float], bar: Any, stop: StopRequest,
+          log_rows: list[dict[str, Any]], csv_path: Path, fields: Sequence[str], ckpt_dir: Path, last_path: Path,
+          writer: Any, on_log: Callable[[dict[str, Any]], None] | None, elapsed0: float, start: float,
+          rank: int, world: int, resume_command: str) -> None:
+    """The training iterations; ``running`` (the train columns' sums since the last log row) is saved
+    with ``last.pt`` so that a resumed run logs the same rows."""
     while trainer.iteration < config["n_iters"]:
         parts = trainer.step()
         for key, value in parts.items():
@@ -383,16 +407,16 @@ def train(
                 on_log(row)
         elif log_now:
             running = {}
-        if save_now and rank == 0:
-            save_checkpoint(trainer.state(), last_path)
+        if (save_now or stop) and rank == 0:
+            save_checkpoint({**trainer.state(), "running": dict(running)}, last_path)
         if world > 1:
             dist.barrier()
-    bar.close()
-    if rank == 0:
-        state = trainer.state()
-        state["finished"] = True
-        save_checkpoint(state, last_path)
-    return TrainSummary(run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {})
+        if stop and trainer.iteration < config["n_iters"]:
+            bar.close()
+            raise Interrupted(
+                f"train stopped by {stop.signal_name} at iteration {it} of {config['n_iters']}; checkpoint saved to "
+                f"{last_path}; continue with `{resume_command}`"
+            )
 
 
 def _select_best(trainer: Trainer, scores: dict[str, dict[str, float]], ckpt_dir: Path) -> None:

@@ -17,6 +17,7 @@ from vnla_tools.com.variants import ComOptions, check_variant, com_from_incidenc
 from vnla_tools.com.wordvectors import load_glove, package_glove_files
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.house import House
+from vnla_tools.io.outputs import check_output_file
 from vnla_tools.io.labels import OBJECTS_FILE, REGION_LABELS_FILE
 
 if TYPE_CHECKING:
@@ -98,6 +99,8 @@ def build_com_files(
     settings = ComOptions(**options)
     check_variant(variant, norm)
     applied = effective_norm(variant, norm, settings)
+    prefix = Path(out) if out is not None else default_prefix(root, variant, norm, settings, split)
+    check_output_file(prefix, what="COM output prefix")
     inputs: dict[str, Any] = {"objects.tsv": sha256_file(OBJECTS_FILE), "region_labels.tsv": sha256_file(REGION_LABELS_FILE)}
     scans: list[str] = []
     vectors = None
@@ -113,7 +116,6 @@ def build_com_files(
         houses = [house for _, house in read]
     matrix, labels, counts = build_com(houses, variant, norm, vectors=vectors, **settings.as_dict())
     window: Crop | None = parse_crop(crop, matrix.shape) if crop else None
-    prefix = Path(out) if out is not None else default_prefix(root, variant, norm, settings, split)
     manifest = {
         "tool": "vnla build-com",
         "version": __version__,

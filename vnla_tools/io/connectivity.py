@@ -111,7 +111,7 @@ def parse_connectivity(path: str | Path, scan: str | None = None) -> NavGraph:
     except FileNotFoundError:
         raise DataError("connectivity file not found", path=path) from None
     except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
     if not isinstance(items, list) or not items:
         raise DataError("expected a non-empty JSON list of viewpoints", path=path)
     n = len(items)

@@ -169,7 +169,7 @@ class SyntheticFeatureStore(FeatureStore):
         try:
             self.manifest = json.loads(path.read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
-            raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+            raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
         if self.manifest.get("format") != SYNTHETIC_FORMAT:
             raise DataError(f"not a synthetic feature store (format must be {SYNTHETIC_FORMAT})", path=path, field="format")
         for key in MANIFEST_KEYS:
@@ -295,7 +295,7 @@ def _connectivity_items(root: DataRoot, scan: str) -> list[dict]:
     except FileNotFoundError:
         raise DataError(f"unknown scan '{scan}': no connectivity file", path=path) from None
     except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
     if not isinstance(items, list) or not all(isinstance(item, dict) and "image_id" in item for item in items):
         raise DataError("every viewpoint needs an image_id", path=path, field="image_id")
     return items

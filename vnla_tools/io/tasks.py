@@ -16,9 +16,11 @@ check an item list against the navigation graphs (scans, viewpoints, edges, goal
 
 from __future__ import annotations
 
+import gzip
 import itertools
 import json
 import re
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -37,7 +39,7 @@ SCHEMA_FILES = {"original": "asknav.schema.json", "transformed": "transformed.sc
                 "multipriority": "multipriority.schema.json", "multipriority_n": "multipriority_n.schema.json"}
 STOP = [0, 0, 0]
 TASK_FOLDERS = ("asknav", "noroom")
-_TASK_NAME = re.compile(rf"^({'|'.join(TASK_FOLDERS)})_({'|'.join(TASK_SPLITS)})\.json$")
+_TASK_NAME = re.compile(rf"^({'|'.join(TASK_FOLDERS)})_({'|'.join(TASK_SPLITS)})\.json(\.gz)?$")
 
 
 @dataclass(frozen=True)
@@ -122,17 +124,41 @@ def schema_problems(items: list[Any], kind: str, limit: int | None = None) -> li
     return problems
 
 
-def parse_task_json(path: str | Path) -> list[Any]:
-    """Load a task file as JSON (a list), without checking items."""
+def resolve_task_file(path: str | Path) -> Path:
+    """``path``, or its gzip twin ``<path>.gz`` when only that exists (``vnla gen-mp --compress``)."""
     path = Path(path)
+    if not path.exists() and path.suffix == ".json":
+        twin = path.with_name(path.name + ".gz")
+        if twin.exists():
+            return twin
+    return path
+
+
+def read_task_text(path: str | Path) -> str:
+    """The JSON text of a task file (``.json``, or gzip-compressed ``.json.gz``)."""
+    path = resolve_task_file(path)
     try:
-        items = json.loads(path.read_text(encoding="utf-8"))
+        data = path.read_bytes()
+        if path.suffix == ".gz":
+            data = gzip.decompress(data)
+        return data.decode("utf-8")
     except FileNotFoundError:
         raise DataError("task file not found", path=path) from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+    except IsADirectoryError:
+        raise DataError("is a folder, not a task file", path=path) from None
+    except (OSError, EOFError, zlib.error) as exc:
+        raise DataError(f"unreadable gzip task file ({exc})", path=path) from None
     except UnicodeDecodeError:
         raise DataError("task file is not UTF-8 text", path=path) from None
+
+
+def parse_task_json(path: str | Path) -> list[Any]:
+    """Load a task file as JSON (a list), without checking items."""
+    path = resolve_task_file(path)
+    try:
+        items = json.loads(read_task_text(path))
+    except json.JSONDecodeError as exc:
+        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
     if not isinstance(items, list):
         raise DataError("expected a JSON list of tasks", path=path)
     return items
@@ -145,7 +171,7 @@ def find_task_files(root: DataRoot) -> list[Path]:
     mp = root.path / "mp"
     if mp.is_dir():
         folders += sorted(p for p in mp.iterdir() if p.is_dir())
-    return [p for folder in folders if folder.is_dir() for p in sorted(folder.glob("*.json")) if _TASK_NAME.match(p.name)]
+    return [p for folder in folders if folder.is_dir() for p in sorted(folder.glob("*.json*")) if _TASK_NAME.match(p.name)]
 
 
 def read_tasks(path: str | Path, kind: str | None = None) -> list[dict[str, Any]]:
@@ -302,5 +328,48 @@ def check_tasks(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], kin
         return
     kind = kind or detect_task_format(items)
     problems = schema_problems(items, kind, limit=1) or graph_problems(items, graphs, kind, limit=1)
+    if problems:
+        raise problems[0].error(path)
+
+
+_VIEWPOINT_KEYS = ("start_viewpoint", "goal_viewpoints", "first_goal_viewpoints", "second_goal_viewpoints")
+
+
+def _viewpoint_problem(item: dict[str, Any], graph: NavGraph) -> tuple[str, str] | None:
+    known = graph.index
+    for key in _VIEWPOINT_KEYS:
+        values = item.get(key)
+        for m, vp in enumerate([values] if isinstance(values, str) else values or []):
+            if vp not in known:
+                where = key if isinstance(values, str) else f"{key}[{m}]"
+                return where, f"unknown viewpoint '{vp}' in scan {graph.scan}"
+    for k, goals in enumerate(item.get("goal_viewpoints_per_subtask") or []):
+        for m, vp in enumerate(goals):
+            if vp not in known:
+                return f"goal_viewpoints_per_subtask[{k}][{m}]", f"unknown viewpoint '{vp}' in scan {graph.scan}"
+    for k, path in enumerate(item.get("paths") or []):
+        for m, vp in enumerate(path):
+            if vp not in known:
+                return f"paths[{k}][{m}]", f"unknown viewpoint '{vp}' in scan {graph.scan}"
+    return None
+
+
+def viewpoint_problems(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph],
+                       limit: int | None = None) -> list[TaskProblem]:
+    """Scans and viewpoints of schema-valid items that the graphs do not know (every reader checks these)."""
+    problems: list[TaskProblem] = []
+    for index, item in enumerate(items):
+        graph = graphs.get(item["scan"])
+        found = ("scan", f"unknown scan '{item['scan']}'") if graph is None else _viewpoint_problem(item, graph)
+        if found:
+            problems.append(TaskProblem(index, *found))
+            if limit is not None and len(problems) >= limit:
+                break
+    return problems
+
+
+def check_viewpoints(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], path: str | Path | None = None) -> None:
+    """Raise DataError naming file, task and field for the first unknown scan or viewpoint."""
+    problems = viewpoint_problems(items, graphs, limit=1)
     if problems:
         raise problems[0].error(path)

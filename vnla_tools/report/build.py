@@ -1,13 +1,16 @@
 """``vnla report``: tables, figures, episode maps and an ``index.md`` for every evaluated run.
 
 Metrics are recomputed from each run's ``episodes.parquet`` (the evaluator's ``metrics.json`` only
-supplies the success radius and comparison it used). Every file is written atomically; a file
-listed by the previous report in ``report.json`` and not produced again is removed, so the folder
-always holds exactly one report. Same inputs -> same bytes.
+supplies the success radius and comparison it used). The output folder must be new, empty, or one
+an earlier report wrote: ``report.json`` lists every file written with its SHA-256. Every file is
+written atomically; a file the previous report wrote, not produced again and unchanged since, is
+removed; nothing else is ever removed. Same inputs -> same bytes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 from dataclasses import dataclass, field
@@ -22,6 +25,7 @@ from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_output, dumps_json, write_bytes, write_text
 from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.metrics import (
     DEFAULT_RADIUS,
     ask_reason_breakdown,
@@ -308,20 +312,51 @@ def _index(out: Path, reports: Sequence[RunReport], tables: Sequence[Table], cel
     return "\n".join(lines).rstrip() + "\n"
 
 
-def _previous_files(out: Path) -> list[str]:
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _previous_files(out: Path) -> dict[str, str | None]:
+    """Files the previous report in ``out`` wrote (name -> SHA-256; None where an older report kept no hash)."""
     path = out / MANIFEST
-    if not path.is_file():
-        return []
     try:
         files = json.loads(path.read_text(encoding="utf-8")).get("files", [])
-    except (json.JSONDecodeError, AttributeError):
-        return []
-    return [f for f in files if isinstance(f, str)]
+    except (json.JSONDecodeError, AttributeError, UnicodeDecodeError):
+        raise DataError(f"unreadable {MANIFEST}: not a report folder of `vnla report`", path=path) from None
+    if isinstance(files, dict):
+        return {f: h if isinstance(h, str) else None for f, h in files.items() if isinstance(f, str)}
+    return {f: None for f in files if isinstance(f, str)}
+
+
+def check_report_folder(out: str | Path) -> None:
+    """``out`` must be writable and absent, empty, or a folder an earlier report wrote (it holds ``report.json``)."""
+    out = Path(out)
+    check_output_dir(out, what="report folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
+        raise DataError(f"folder holds files that `vnla report` did not write (no {MANIFEST}); "
+                        "choose a new or empty --out", path=out)
+
+
+def _remove_stale(out: Path, previous: dict[str, str | None], names: set[str]) -> list[str]:
+    """Remove files the previous report wrote, does not write now and nobody changed since; notes for the rest."""
+    notes = []
+    for stale in sorted(set(previous) - names):
+        target = out / stale
+        if ".." in Path(stale).parts or Path(stale).is_absolute() or not target.is_file():
+            continue
+        if previous[stale] is not None and _sha256(target) == previous[stale]:
+            target.unlink()
+            if target.parent != out:
+                with contextlib.suppress(OSError):  # its sub-folder (metrics/<run>, maps/<run>) once empty
+                    target.parent.rmdir()
+        else:
+            notes.append(f"kept {stale}: written by an earlier report but changed since (or unrecorded)")
+    return notes
 
 
 def build_report(
     runs: Sequence[str | Path] | None = None,
-    out: str | Path = "reports",
+    out: str | Path = "vnla-report",
     data: str | Path | None = None,
     radius: float | None = None,
     comparison: str | None = None,
@@ -341,6 +376,8 @@ def build_report(
     """
     out = Path(out)
     check_cells(cells)
+    check_report_folder(out)
+    previous = _previous_files(out) if (out / MANIFEST).is_file() else {}
     stats_tables = dataset_tables(DataRoot(Path(dataset_stats))) if dataset_stats is not None else []
     if dataset_stats is not None and not stats_tables:
         raise DataError("no gen-tasks / gen-mp statistics (asknav/asknav_stats.csv, mp/<type>/stats.csv)",
@@ -370,11 +407,10 @@ def build_report(
     write_text(index, _index(out, reports, tables, cells))
     written.append(index)
     names = sorted({_rel(p, out) for p in written})
-    for stale in sorted(set(_previous_files(out)) - set(names)):
-        target = out / stale
-        if target.is_file() and ".." not in Path(stale).parts:
-            target.unlink()
-    write_text(out / MANIFEST, dumps_json({"files": names, "runs": [r.run.name for r in reports]}))
-    notes = [f"{r.run.name}: {n}" for r in reports for n in r.notes]
+    kept = _remove_stale(out, previous, set(names))
+    hashes = {name: _sha256(out / name) for name in names}
+    write_text(out / MANIFEST, dumps_json({"tool": "vnla report", "files": hashes,
+                                           "runs": [r.run.name for r in reports]}))
+    notes = [f"{r.run.name}: {n}" for r in reports for n in r.notes] + kept
     return ReportResult(out, index, [out / n for n in names], [r.run.name for r in reports],
                         [t.name for t in tables], notes)

@@ -39,7 +39,7 @@ def folder_settings(folder: Path) -> tuple[str, int, Window]:
         try:
             options = json.loads(manifest.read_text()).get("options", {})
         except json.JSONDecodeError as exc:
-            raise DataError(f"invalid JSON: {exc.msg}", path=manifest, line=exc.lineno) from None
+            raise DataError(f"invalid JSON: {exc.msg}", path=manifest, line=exc.lineno, column=exc.colno) from None
     name, _, count = folder.name.partition("_")
     task_type = options.get("task_type", name)
     if task_type not in ("explicit", "implicit", "noroom"):
@@ -206,8 +206,8 @@ def check_mp_tasks(root: DataRoot) -> list[Problem]:
         except DataError as exc:
             problems.append(Problem.from_error(exc, folder))
             continue
-        for path in sorted(folder.glob("*.json")):
-            if not path.name.startswith(MP_FILE_PREFIXES):
+        for path in sorted(folder.glob("*.json*")):
+            if not path.name.startswith(MP_FILE_PREFIXES) or not path.name.endswith((".json", ".json.gz")):
                 continue
             rel = str(path.relative_to(root.path))
             try:

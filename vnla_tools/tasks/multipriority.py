@@ -8,13 +8,16 @@ cuts the evaluation splits, renumbers ``instr_id`` 1..N and writes, atomically a
 
 from __future__ import annotations
 
+import contextlib
+import gzip
 import hashlib
+import io
 import multiprocessing
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import IO, Callable, Iterator, Sequence
 
 from tqdm import tqdm
 
@@ -23,7 +26,8 @@ from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
-from vnla_tools.io.tasks import detect_task_format, parse_task_json, schema_problems
+from vnla_tools.io.outputs import check_output_dir
+from vnla_tools.io.tasks import check_viewpoints, detect_task_format, parse_task_json, resolve_task_file, schema_problems
 from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, shuffled, window_for
 from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house, explicit_tasks
 from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house, implicit_tasks
@@ -53,6 +57,7 @@ class MpOptions:
     dedupe: bool = False
     max_candidates: int | None = None
     workers: int = 1
+    compress: bool = False  # gzip the task files (<kind>_<split>.json.gz; same JSON text inside)
 
     def __post_init__(self) -> None:
         if self.task_type not in MP_TYPES:
@@ -126,7 +131,7 @@ def generation_units(options: MpOptions) -> list[Unit]:
 
 
 def source_path(root: DataRoot, kind: str, split: str) -> Path:
-    path = root.task_file(kind, split)
+    path = resolve_task_file(root.task_file(kind, split))
     if not path.exists():
         raise DataError(
             f"original {kind} task file for split '{split}' not found; run `vnla gen-tasks --data {root.path}` first",
@@ -230,16 +235,34 @@ def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, opti
 
 
 def output_name(options: MpOptions, split: str) -> str:
-    return f"{options.source_kind}_{split}.json"
+    return f"{options.source_kind}_{split}.json" + (".gz" if options.compress else "")
 
 
-def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: Callable[[str], None] | None = None) -> MpResult:
+@contextlib.contextmanager
+def _task_handle(path: Path, compress: bool) -> Iterator[IO[str]]:
+    """A text handle on ``path``: plain UTF-8, or gzip with no name and time in its header (same bytes every run)."""
+    with path.open("wb") as raw:
+        if not compress:
+            with io.TextIOWrapper(raw, encoding="utf-8") as text:
+                yield text
+            return
+        with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0, compresslevel=6) as packed:
+            with io.TextIOWrapper(packed, encoding="utf-8") as text:
+                yield text
+
+
+def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: Callable[[str], None] | None = None,
+                out: str | Path | None = None, sources: DataRoot | None = None) -> MpResult:
     """Generate and write one multi-priority dataset folder; see the module docstring.
 
-    Every file is streamed into a temporary sibling; all are renamed together at the end (a
-    failure leaves the previous folder content untouched).
+    ``out`` is the output folder (default ``<root>/mp/<type>[_<N>]``); ``sources`` is the folder laid
+    out like a data root whose ``asknav/`` or ``noroom/`` files are read (default ``root``). Every
+    file is streamed into a temporary sibling; all are renamed together at the end (a failure
+    leaves the previous folder content untouched and no new empty folder).
     """
-    out_dir = root.path / "mp" / options.folder
+    out_dir = Path(out) if out is not None else root.mp_dir(options.folder)
+    check_output_dir(out_dir, what="gen-mp output folder")
+    sources = sources or root
     units = generation_units(options)
     split_names = [output_name(options, split) for unit in units for split, _, _ in unit.outputs]
     names = split_names + ["stats.csv", "manifest.json"]
@@ -253,11 +276,12 @@ def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: 
         for unit in units:
             houses: list[House] = []
             for split in unit.sources:
-                path = source_path(root, options.source_kind, split)
-                inputs[str(path.relative_to(root.path))] = hashlib.sha256(path.read_bytes()).hexdigest()
+                path = source_path(sources, options.source_kind, split)
+                inputs[str(path.relative_to(sources.path))] = hashlib.sha256(path.read_bytes()).hexdigest()
                 items = load_source(path, options.source_kind)
                 rows.append(source_row(options.source_kind, split, items))
                 load_graphs_for(root, items, path, graphs)
+                check_viewpoints(items, graphs, path)
                 houses = _merge_houses(houses, group_houses(items, graphs, path))
             outcomes = run_houses(houses, options, unit.name, progress)
             for outcome in outcomes:
@@ -268,7 +292,7 @@ def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: 
             per_split = cut_unit(houses, outcomes, unit, options, progress)
             summaries = {}
             for split, built in per_split.items():
-                with temp_of[output_name(options, split)].open("w", encoding="utf-8") as handle:
+                with _task_handle(temp_of[output_name(options, split)], options.compress) as handle:
                     counts[split] = write_task_texts(handle, (text for text, _, _ in built))
                 summaries[split] = SplitSummary(len(built), [n for _, lengths, _ in built for n in lengths], {scan for _, _, scan in built})
                 if split != "train" and len(built) < options.eval_size:
@@ -280,12 +304,16 @@ def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: 
         manifest = {
             "tool": "vnla gen-mp",
             "version": __version__,
-            "options": {k: v for k, v in asdict(options).items() if k != "workers"},
+            "options": {k: v for k, v in asdict(options).items() if k not in ("workers", "compress")},
+            "compressed": options.compress,
             "inputs": inputs,
             "outputs": {output_name(options, split): {"tasks": n} for split, n in counts.items()},
         }
         temp_of["stats.csv"].write_text(stats_csv(rows), encoding="utf-8")
         temp_of["manifest.json"].write_text(dumps_json(manifest), encoding="utf-8")
+    for name in split_names:  # the other form of a task file written now would shadow or duplicate it
+        twin = out_dir / (name[:-3] if name.endswith(".gz") else name + ".gz")
+        twin.unlink(missing_ok=True)
     files = {name: out_dir / name for name in names}
     return MpResult(out_dir, files, counts, rows, notes)
 

@@ -40,6 +40,7 @@ from tqdm import tqdm
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.house import read_house
 from vnla_tools.nav.sim import HEADING_COUNT, HEADING_INCREMENT, BatchSimulator
@@ -434,12 +435,16 @@ def generate_original_tasks(
     rules: TaskRules = TaskRules(),
     workers: int | None = None,
     progress: bool = True,
+    out: str | Path | None = None,
 ) -> GenerationResult:
     """Generate and write the original AskNav / NoRoom datasets of a data root (module docstring).
 
     ``tasks_per_house`` maps every split to the tasks wanted from each of its houses (default
-    :func:`vnla_tasks_per_house`); ``workers`` defaults to all cores.
+    :func:`vnla_tasks_per_house`); ``workers`` defaults to all cores. ``out`` is a folder laid out
+    like a data root that receives ``<kind>/`` (default: ``root`` itself).
     """
+    target = DataRoot(Path(out)) if out is not None else root
+    check_output_dir(target.path, what="task output folder")
     kinds = list(dict.fromkeys(kinds))
     if not kinds:
         raise DataError("no task kind asked for", field="kinds")
@@ -455,7 +460,7 @@ def generate_original_tasks(
         per_split = assemble(mine, kind)
         requested = {split: sizes[split] * len(houses[split]) for split in TASK_SPLITS}
         stats = split_statistics(per_split, {s: len(h) for s, h in houses.items()}, requested)
-        out.files[kind] = write_kind(root, kind, per_split, stats, _manifest(kind, seed, sizes, rules, mine))
+        out.files[kind] = write_kind(target, kind, per_split, stats, _manifest(kind, seed, sizes, rules, mine))
         out.counts[kind] = {split: len(per_split[split]) for split in TASK_SPLITS}
         out.requested[kind] = requested
         out.stats[kind] = statistics_markdown(stats, f"{kind} datasets")

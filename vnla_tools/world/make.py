@@ -21,7 +21,8 @@ import numpy as np
 
 from vnla_tools import __version__
 from vnla_tools.errors import DataError
-from vnla_tools.io.atomic import write_json, write_text
+from vnla_tools.io.outputs import check_output_dir
+from vnla_tools.io.atomic import make_dirs, remove_empty_dirs, write_json, write_text
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import REAL_DIM, SYNTHETIC_DIR, write_synthetic_store
 from vnla_tools.io.house import write_house
@@ -59,6 +60,7 @@ def _check_target(out: Path, overwrite: bool) -> None:
         raise DataError("output exists and is not a folder", path=out)
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise DataError("output folder is not empty (use --overwrite / overwrite=True to replace it)", path=out)
+    check_output_dir(out.parent, what=f"folder that receives {out.name!r}")
 
 
 def make_world(
@@ -93,7 +95,7 @@ def make_world(
         objects.append(place_objects(np.random.default_rng([seed, _OBJECTS, h]), layout, priors))
     objects = add_missing_labels(np.random.default_rng([seed, _MISSING]), layouts, objects, priors)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
+    created = make_dirs(out.parent)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         root = DataRoot(staging)
@@ -143,6 +145,7 @@ def make_world(
         _install(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        remove_empty_dirs(created)
         raise
     return out
 

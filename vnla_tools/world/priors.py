@@ -65,7 +65,7 @@ def load_priors(path: Path = PRIORS_FILE) -> WorldPriors:
     except FileNotFoundError:
         raise DataError("world priors file not found", path=path) from None
     except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno) from None
+        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
     labels = accepted_objects()
     letters = region_letters()
     label_ix = {name: i for i, name in enumerate(labels)}
