@@ -49,8 +49,9 @@ def test_metrics_csv_curves_and_plot(tmp_path: Path) -> None:
         "250,1.5,0.1,0.05,9.0\n500,1.2,0.2,,8.0\n"
     )
     label, curves, x = curves_from_metrics_csv(path)
-    assert x == [250.0, 500.0] and set(curves) == {"success", "nav_error"}
+    assert x == [250.0, 500.0] and set(curves) == {"training_loss", "success", "nav_error"}
     assert curves["success"]["val_seen"] == [0.1, 0.2] and math.isnan(curves["success"]["val_unseen"][1])
+    assert curves["training_loss"] == {"total": [1.5, 1.2]}  # the training-loss panel
     png = plot_training_curves(curves, x, label, tmp_path / "curves.png", "Validation during training")
     assert png.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(DataError):
@@ -59,3 +60,30 @@ def test_metrics_csv_curves_and_plot(tmp_path: Path) -> None:
     empty.write_text("")
     with pytest.raises(DataError, match="iteration"):
         curves_from_metrics_csv(empty)
+
+
+def test_curve_axes_carry_units_and_start_at_zero(tmp_path: Path, monkeypatch) -> None:
+    """Rates in %, nav error in metres, a loss panel, and a single validation drawn on an axis from 0."""
+    from matplotlib.figure import Figure
+
+    seen = {}
+    original = Figure.savefig
+
+    def capture(self, *args, **kwargs):
+        seen["axes"] = [(ax.get_title(), ax.get_ylabel(), ax.get_xlim(), [tuple(l.get_ydata()) for l in ax.lines])
+                        for ax in self.axes if ax.get_visible()]
+        seen["title"] = self._suptitle.get_text()
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", capture)
+    path = tmp_path / "metrics.csv"
+    path.write_text("iteration,train_loss,train_nav_loss,val_seen_success,val_seen_nav_error\n2,1.5,1.0,0.25,9.0\n")
+    label, curves, x = curves_from_metrics_csv(path)
+    plot_training_curves(curves, x, label, tmp_path / "one.png", "Validation during training")
+    panels = {title: (ylabel, xlim, ys) for title, ylabel, xlim, ys in seen["axes"]}
+    assert panels["training loss"][2] == [(1.5,), (1.0,)]
+    assert panels["success"][0] == "success rate (%)" and panels["success"][2] == [(25.0,)]
+    assert panels["navigation error"][0] == "navigation error (m)"
+    assert all(xlim[0] == 0 and xlim[1] > 2 for _, xlim, _ in panels.values())
+    assert "a single validation" in seen["title"]
+

@@ -29,6 +29,7 @@ VARIANT_TITLES = {
     "ws": "COM-WS: GloVe word similarity",
 }
 NORM_TITLES = {"pmi": "PMI + logistic", "row": "row-wise", "none": "raw cosine"}
+VALUE_LABELS = {"pmi": "logistic(PMI), 0 to 1", "row": "C_ij / off-diagonal row sum (diagonal 1)", "none": "cosine similarity"}
 
 
 def build_com(
@@ -131,5 +132,6 @@ def build_com_files(
         "outputs": {p.name[len(prefix.name):]: p.name for p in ComPaths(prefix).all()},
     }
     title = f"{VARIANT_TITLES[variant]} ({NORM_TITLES[applied]})"
-    paths = write_com_outputs(prefix, matrix, labels, counts, manifest, crop=window, title=title)
+    paths = write_com_outputs(prefix, matrix, labels, counts, manifest, crop=window, title=title,
+                              value_label=VALUE_LABELS[applied])
     return ComBuild(paths, variant, applied, tuple(matrix.shape), tuple(scans))

@@ -83,6 +83,7 @@ def write_com_outputs(
     manifest: dict[str, Any],
     crop: Crop | None = None,
     title: str = "Object co-occurrence matrix",
+    value_label: str = "matrix value",
 ) -> ComPaths:
     """Write ``PREFIX.{npy,labels.txt,pt,parquet,manifest.json,png}``: all of them or, on any error, none."""
     paths = ComPaths(Path(prefix))
@@ -94,7 +95,7 @@ def write_com_outputs(
             torch.save(torch.from_numpy(np.asarray(matrix, dtype=np.float32)), handle)
         tidy_table(matrix, labels, counts).to_parquet(parquet, index=False)
         manifest_tmp.write_text(dumps_json(manifest), encoding="utf-8")
-        plot_com_heatmap(matrix, labels, png, crop=crop, title=title)
+        plot_com_heatmap(matrix, labels, png, crop=crop, title=title, value_label=value_label)
     return paths
 
 

@@ -21,7 +21,17 @@ from vnla_tools.errors import DataError
 from vnla_tools.report.figures import SERIES_COLOURS, save_png
 
 CURVE_SPLITS = ("val_seen", "val_unseen")
-PREFERRED_METRICS = ("success", "success_rate", "oracle", "oracle_rate", "nav_error", "loss", "asks")
+TRAIN_LOSS = "training_loss"  # panel of the train_* loss columns of metrics.csv
+TRAIN_LOSS_SERIES = {"train_loss": "total", "train_nav_loss": "navigation", "train_ask_loss": "asking"}
+PREFERRED_METRICS = (TRAIN_LOSS, "success", "success_rate", "oracle", "oracle_rate", "nav_error", "loss", "asks")
+RATES = ("success", "success_rate", "oracle", "oracle_rate")  # fractions in the logs, shown in % as in the tables
+AXIS_LABELS = {
+    TRAIN_LOSS: "loss per step (training batches)", "success": "success rate (%)", "success_rate": "success rate (%)",
+    "oracle": "oracle success rate (%)", "oracle_rate": "oracle success rate (%)", "nav_error": "navigation error (m)",
+    "loss": "validation loss per step", "asks": "help requests per episode", "length": "path length (m)",
+    "steps": "steps per episode",
+}
+PANEL_TITLES = {TRAIN_LOSS: "training loss", "nav_error": "navigation error", "loss": "validation loss"}
 
 
 def parse_intermediate_scores(path: str | Path) -> dict[str, list[dict[str, Any]]]:
@@ -65,6 +75,8 @@ def curves_from_metrics_csv(path: str | Path) -> tuple[str, dict[str, dict[str, 
     x = [float(r["iteration"]) for r in rows]
     curves: dict[str, dict[str, list[float]]] = {}
     for column in rows[0]:
+        if column in TRAIN_LOSS_SERIES:
+            curves.setdefault(TRAIN_LOSS, {})[TRAIN_LOSS_SERIES[column]] = [_number(r[column]) for r in rows]
         for split in CURVE_SPLITS:
             prefix = split + "_"
             if column.startswith(prefix):
@@ -94,7 +106,9 @@ def _number(value: Any) -> float:
 def plot_training_curves(
     curves: dict[str, dict[str, list[float]]], x: list[float], x_label: str, path: str | Path, title: str
 ) -> Path:
-    """One panel per metric (preferred ones first, at most 6), both validation splits on each."""
+    """One panel per metric (training loss and the preferred ones first, at most 6), every series on it
+    (the two validation splits; total, navigation and asking loss). Rates in %, distances in metres;
+    the x axis starts at 0, so a run with a single validation still reads as a point on its run."""
     names = [m for m in PREFERRED_METRICS if m in curves] + sorted(m for m in curves if m not in PREFERRED_METRICS)
     names = names[:6]
     if not names:
@@ -103,17 +117,24 @@ def plot_training_curves(
     rows = math.ceil(len(names) / cols)
     fig = Figure(figsize=(4.6 * cols, 3.6 * rows), dpi=100)
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    right = max(x) * 1.05 if x and max(x) > 0 else 1.0
     for ax, name in zip(axes, names):
-        for k, split in enumerate(CURVE_SPLITS):
-            if split in curves[name]:
-                ax.plot(x, curves[name][split], marker="o", ms=4, color=SERIES_COLOURS[k], label=split)
-        ax.set_title(name.replace("_", " "), fontsize=10)
+        scale = 100.0 if name in RATES else 1.0
+        for k, (series, values) in enumerate(curves[name].items()):
+            shown = [v * scale for v in values]
+            ax.plot(x, shown, marker="o", ms=5 if len(x) > 1 else 7, color=SERIES_COLOURS[k % len(SERIES_COLOURS)],
+                    label=series.replace("_", " "))
+        ax.set_title(PANEL_TITLES.get(name, name.replace("_", " ")), fontsize=10)
         ax.set_xlabel(x_label)
-        ax.set_ylabel(name.replace("_", " "))
+        ax.set_ylabel(AXIS_LABELS.get(name, name.replace("_", " ")))
+        ax.set_xlim(0, right)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        if name in RATES:
+            ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     for ax in axes[len(names):]:
         ax.set_visible(False)
-    fig.suptitle(title)
+    fig.suptitle(title if len(x) > 1 else f"{title}\n(a single validation, at {x_label} {x[0]:g})")
     fig.subplots_adjust(hspace=0.45, wspace=0.3)
     return save_png(fig, path)
