@@ -425,6 +425,12 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
         config = load_config(config_name)
     else:
         config = load_config(config_name)
+    if tasks_file is not None:
+        fitting, task_type = config_for_tasks(tasks_file)
+        if bool(load_config(fitting)["mp_tasks"]) != bool(config["mp_tasks"]):
+            click.echo(f"evaluate: warning: {task_type} task file, but the config is for "
+                       f"{'multi-priority' if config['mp_tasks'] else 'original'} tasks (episode length "
+                       f"{config['max_episode_length']}); {fitting} fits the file", err=True)
     metrics, out_dir = evaluate(
         root_of(data, features_cache, features_dtype), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds],
         policy=policy, ask_policy=ask_policy, out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,

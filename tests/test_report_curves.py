@@ -82,7 +82,7 @@ def test_curve_axes_carry_units_and_start_at_zero(tmp_path: Path, monkeypatch) -
     plot_training_curves(curves, x, label, tmp_path / "one.png", "Validation during training")
     panels = {title: (ylabel, xlim, ys) for title, ylabel, xlim, ys in seen["axes"]}
     assert panels["training loss"][2] == [(1.5,), (1.0,)]
-    assert panels["success"][0] == "success rate (%)" and panels["success"][2] == [(25.0,)]
+    assert panels["success rate"][0] == "success rate (%)" and panels["success rate"][2] == [(25.0,)]
     assert panels["navigation error"][0] == "navigation error (m)"
     assert all(xlim[0] == 0 and xlim[1] > 2 for _, xlim, _ in panels.values())
     assert "a single validation" in seen["title"]

@@ -31,7 +31,8 @@ AXIS_LABELS = {
     "loss": "validation loss per step", "asks": "help requests per episode", "length": "path length (m)",
     "steps": "steps per episode",
 }
-PANEL_TITLES = {TRAIN_LOSS: "training loss", "nav_error": "navigation error", "loss": "validation loss"}
+PANEL_TITLES = {TRAIN_LOSS: "training loss", "success": "success rate", "oracle": "oracle success rate",
+                "nav_error": "navigation error", "loss": "validation loss", "asks": "help requests"}
 
 
 def parse_intermediate_scores(path: str | Path) -> dict[str, list[dict[str, Any]]]:
