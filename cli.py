@@ -412,25 +412,11 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
                      time_budget: str, out: Path | None, device: str, features_cache: Path | None,
                      features_dtype: str) -> None:
     """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
-    from vnla_tools.agent.config import load_config
-    from vnla_tools.agent.evaluator import DEFAULT_SEEDS, config_for_tasks, evaluate, run_config
+    from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, evaluation_config
 
-    if run_dir is not None:
-        config = run_config(run_dir)
-    elif config_name is None and tasks_file is not None:
-        config_name, task_type = config_for_tasks(tasks_file)
-        click.echo(f"evaluate: note: {task_type} task file, using config {config_name} "
-                   f"(episode length {load_config(config_name)['max_episode_length']}); --config to choose another",
-                   err=True)
-        config = load_config(config_name)
-    else:
-        config = load_config(config_name)
-    if tasks_file is not None:
-        fitting, task_type = config_for_tasks(tasks_file)
-        if bool(load_config(fitting)["mp_tasks"]) != bool(config["mp_tasks"]):
-            click.echo(f"evaluate: warning: {task_type} task file, but the config is for "
-                       f"{'multi-priority' if config['mp_tasks'] else 'original'} tasks (episode length "
-                       f"{config['max_episode_length']}); {fitting} fits the file", err=True)
+    config, notes = evaluation_config(run_dir, config_name, tasks_file)
+    for note in notes:
+        click.echo(f"evaluate: {note}", err=True)
     metrics, out_dir = evaluate(
         root_of(data, features_cache, features_dtype), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds],
         policy=policy, ask_policy=ask_policy, out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,

@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from vnla_tools.agent.config import DEFAULT_CONFIG, DEFAULTS, config_names, validate_config
+from vnla_tools.agent.config import DEFAULT_CONFIG, DEFAULTS, config_names, load_config, validate_config
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.data import AgentData
@@ -298,6 +298,29 @@ def config_for_tasks(path: Path) -> tuple[str, str]:
             return "cpu_mp_noroom", "noroom multi-priority"
         return "cpu_mp_explicit", "explicit"
     return DEFAULT_CONFIG, "original"
+
+
+def evaluation_config(run_dir: Path | None, config_name: str | None,
+                      tasks_file: Path | None) -> tuple[dict[str, Any], list[str]]:
+    """The config ``vnla evaluate`` uses, and notes for the user: the run's, the named one, else the CPU
+    preset fitting ``tasks_file`` (:func:`config_for_tasks`), else ``cpu_default``; a warning when a
+    given config is for another task family than the file (its episode length would not fit)."""
+    notes: list[str] = []
+    fitting, task_type = config_for_tasks(tasks_file) if tasks_file is not None else (DEFAULT_CONFIG, "original")
+    if run_dir is not None:
+        config = run_config(run_dir)
+    elif config_name is None and tasks_file is not None:
+        config = load_config(fitting)
+        notes.append(f"note: {task_type} task file, using config {fitting} (episode length "
+                     f"{config['max_episode_length']}); --config to choose another")
+        return config, notes
+    else:
+        config = load_config(config_name)
+    if tasks_file is not None and bool(load_config(fitting)["mp_tasks"]) != bool(config["mp_tasks"]):
+        family = "multi-priority" if config["mp_tasks"] else "original"
+        notes.append(f"warning: {task_type} task file, but the config is for {family} tasks (episode length "
+                     f"{config['max_episode_length']}); {fitting} fits the file")
+    return config, notes
 
 
 def run_config(run_dir: Path) -> dict[str, Any]:
