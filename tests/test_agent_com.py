@@ -144,7 +144,7 @@ def test_missing_matrix_is_a_clear_error(tmp_path):
     from vnla_tools.io.dataroot import DataRoot
 
     config = com_config(tmp_path, "ro")
-    with pytest.raises(DataError, match="COM tensor file not found"):
+    with pytest.raises(DataError, match="COM matrix is missing; build it first with `vnla build-com --variant ro"):
         build_model(config, 20, 1, torch.device("cpu"), DataRoot(tmp_path))
 
 

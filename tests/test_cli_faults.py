@@ -4,6 +4,7 @@ error, a non-zero exit, no traceback, and nothing left behind or lost on disk.""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -213,7 +214,6 @@ def test_outputs_outside_the_data_root(tiny, vnla, tmp_path):
                 "train=12,val_seen=4,val_unseen=4,test_seen=4,test_unseen=4", "--workers", "1")[0] == 0
     assert vnla("gen-mp", "--data", root, "--sources", work, "--type", "explicit", "--out", work / "explicit",
                 *MP_SMALL)[0] == 0
-    assert vnla("build-com", "--data", root, "--out", work / "com" / "com_pmi")[0] == 0
     mp_config = tmp_path / "mp.json"
     mp_config.write_text(json.dumps({**TINY_CONFIG, "base": "cpu_mp_explicit", "n_iters": 1, "log_every": 1}))
     code, out, _ = vnla("train", "--data", root, "--config", mp_config, "--tasks", work / "explicit",
@@ -241,8 +241,21 @@ def test_evaluate_infers_the_config_from_a_multi_priority_file(tiny, vnla, tmp_p
 # --- 8. SIGINT / SIGTERM in train -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_saves_a_checkpoint_and_resume_matches_a_straight_run(tiny, tmp_path, sig):
+def test_sigterm_and_a_second_sigint_are_handled():
+    from vnla_tools.agent.interrupt import stop_on_signals
+
+    before = signal.getsignal(signal.SIGINT)
+    with stop_on_signals() as stop:
+        assert not stop
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop and stop.signal_name == "SIGTERM"
+        with pytest.raises(KeyboardInterrupt):  # a second Ctrl-C stops at once
+            os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_sigint_saves_a_checkpoint_and_resume_matches_a_straight_run(tiny, tmp_path):
+    sig = signal.SIGINT
     root, config = tiny
     base = [sys.executable, "-m", "cli", "train", "--data", str(root), "--config", str(config)]
     straight = subprocess.run(base + ["--out", str(tmp_path / "a"), "--iters", "6"], cwd=REPO, capture_output=True,

@@ -121,10 +121,10 @@ def stats_csv(rows: Sequence[dict]) -> str:
 
 def stats_table(rows: Sequence[dict]) -> str:
     """A compact text table: Table 4.4.1's columns, then the non-zero removal counts per unit."""
-    lines = [f"{'type':<18} {'split':<12} {'data points':>12} {'mean traj len':>14}"]
+    lines = [f"{'type':<18} {'split':<12} {'data points':>12} {'mean traj len (actions)':>24}"]
     for row in rows:
         mean = row.get("mean_trajectory_length")
-        lines.append(f"{row['type']:<18} {row['split']:<12} {row['data_points']:>12,} {'' if mean is None else f'{mean:.2f}':>14}")
+        lines.append(f"{row['type']:<18} {row['split']:<12} {row['data_points']:>12,} {'' if mean is None else f'{mean:.2f}':>24}")
     seen = set()
     for row in rows:
         if "unit" not in row or row["unit"] in seen:
