@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import data_specs
 from vnla_tools.errors import DataError
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.atomic import write_bytes, write_text
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.report.tables import MP_ROWS, ORIGINAL_COLUMNS, format_value, split_title
@@ -392,6 +393,7 @@ def run_reproduce(table: str, out: str | Path, quick: bool = False, device: str 
     out = Path(out)
     if out.resolve() == (Path.cwd() / "reports").resolve():
         raise DataError("choose an output folder other than ./reports", path=out)
+    check_output_dir(out, what="reproduction folder")
     stages, chain = reproduce_stages(table, out, quick, device, data, seed)
     timings: dict[str, float] = {}
     for k, (name, work) in enumerate(stages, start=1):

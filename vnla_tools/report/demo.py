@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from vnla_tools.errors import DataError
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.threads import apply_inherited_policy
 
@@ -180,6 +181,7 @@ def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] =
     thread policy (``vnla_tools.threads``).
     """
     out = Path(out)
+    check_output_dir(out, what="demo folder")
     data = out / "data"
     if data.exists() and any(data.iterdir()):
         raise DataError("demo folder already holds a data root; choose an empty --out", path=data)
