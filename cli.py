@@ -429,6 +429,48 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
     click.echo(f"evaluate: {policy}/{metrics['ask_policy']} on {split}, {n_seeds} seeds: {shown} -> {out_dir}")
 
 
+@vnla.command("import-checkpoint")
+@click.argument("ckpt", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Run folder to create (must not exist or be empty).")
+@data_option
+@click.option("--kind", type=click.Choice(["auto", "vnla", "oc", "mp"]), default="auto", show_default=True,
+              help="Which code wrote the checkpoint: VNLA, the VNLA_OC fork or the VNLA_MP fork (auto: from its tensors).")
+def import_checkpoint_command(ckpt: Path, out: Path, data: Path | None, kind: str) -> None:
+    """Turn a checkpoint of the original VNLA train.py into a run folder for evaluate, train --resume and report.
+
+    The file is unpickled with a restricted unpickler (tensors, plain containers, argparse.Namespace);
+    with --data its vocabulary is checked against the data root's train_vocab.txt.
+    """
+    from vnla_tools.agent.original_checkpoint import import_checkpoint
+
+    manifest = import_checkpoint(ckpt, out, kind=kind, root=root_of(data) if data is not None else None)
+    source = manifest["imported_from"]
+    click.echo(f"import-checkpoint: {source['kind']} checkpoint, iteration {source['iteration']}, "
+               f"{len(manifest['weights'])} tensors -> {out}")
+
+
+@vnla.command("score")
+@click.argument("results", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The task file the results were produced on (e.g. asknav_test_unseen.json).")
+@data_option
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Folder for episodes.parquet and metrics.json.")
+@click.option("--split", default=None, help="Split name to record [default: from the task file name].")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed label to record for these episodes.")
+@click.option("--radius", type=float, default=None, help="Success radius in metres [default: 2.0].")
+def score_command(results: Path, tasks_file: Path, data: Path | None, out: Path, split: str | None, seed: int,
+                  radius: float | None) -> None:
+    """Score a results file of the original VNLA code (or the MP fork) in the toolkit's schema."""
+    from vnla_tools.agent.original_results import score_results
+
+    metrics = score_results(results, tasks_file, root_of(data), out, split=split, seed=seed, radius=radius)
+    shown = ", ".join(f"{k} {metrics[k]:.3f}" for k in ("success_rate", "oracle_rate", "room_success_rate", "nav_error",
+                                                       "length", "steps") if metrics.get(k) is not None)
+    click.echo(f"score: {int(metrics['num'])} episodes of {metrics['split']}: {shown} -> {out}")
+
+
 @vnla.command("demo")
 @threads_option(uses_torch=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("vnla-demo"), show_default=True,

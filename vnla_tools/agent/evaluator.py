@@ -63,54 +63,78 @@ def _reference_path(graph: NavGraph, start: int, goal_sets: Sequence[Sequence[in
     return path
 
 
+def episode_row(
+    data: AgentData,
+    task: AgentTask,
+    traj: Sequence[int],
+    record: dict[str, Any],
+    split: str,
+    seed: int,
+    policy: str,
+) -> dict[str, Any]:
+    """The EPISODE_SCHEMA row of one episode: ``traj`` holds viewpoint indices (start first);
+    ``record`` the ``actions``, ``ask_steps``, ``ask_reasons``, ``time_budget`` and ``ask_budget``."""
+    graph = data.graphs[task.scan]
+    ids = graph.ids
+    rooms, regions = data.rooms(task.scan)
+    traj_arr = np.asarray(traj)
+    goal_sets = [[graph.ix(v) for v in gs] for gs in task.goal_sets]
+    goal_dists = [graph.distances[traj_arr][:, gs].min(axis=1).tolist() for gs in goal_sets]
+    goal_rooms = []
+    for gs in task.goal_sets:
+        letters = {rooms.get(v, "") for v in gs}
+        goal_rooms.append(letters.pop() if len(letters) == 1 else "")
+    ref = _reference_path(graph, int(traj[0]), goal_sets)
+    return {
+        "task_id": task.instr_id,
+        "scan": task.scan,
+        "split": split,
+        "seed": int(seed),
+        "policy": policy,
+        "task_type": task.task_type,
+        "n_subtasks": len(task.goal_sets),
+        "trajectory": [ids[v] for v in traj],
+        "rooms": [rooms.get(ids[v], "") for v in traj],
+        "regions": [int(regions.get(ids[v], -1)) for v in traj],
+        "step_lengths": graph.distances[traj_arr[:-1], traj_arr[1:]].tolist(),
+        "goal_viewpoints": [list(gs) for gs in task.goal_sets],
+        "goal_dists": goal_dists,
+        "goal_rooms": goal_rooms,
+        "goal_regions": [sorted({int(regions.get(v, -1)) for v in gs}) for gs in task.goal_sets],
+        "actions": [int(a) for a in record["actions"]],
+        "ask_steps": [int(t) for t in record["ask_steps"]],
+        "ask_reasons": [str(r) for r in record["ask_reasons"]],
+        "time_budget": int(record["time_budget"]),
+        "ask_budget": int(record["ask_budget"]),
+        "reference_path": [ids[v] for v in ref],
+        "reference_length": float(sum(graph.distances[a, b] for a, b in zip(ref[:-1], ref[1:]))),
+        "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
+        "short_path_length": int(task.extra.get("short_path_length", -1)),
+        "long_path_length": int(task.extra.get("long_path_length", -1)),
+        "subtask_completion": ordered_completion(goal_dists, data.config["success_radius"]),
+    }
+
+
 def episode_records(data: AgentData, batch: EpisodeBatch, recorded: int, split: str, seed: int, policy: str) -> list[dict[str, Any]]:
     """EPISODE_SCHEMA rows of the first ``recorded`` episodes of a finished batch."""
-    rows = []
-    for r in range(recorded):
-        task = batch.tasks[r]
-        graph = data.graphs[task.scan]
-        ids = graph.ids
-        rooms, regions = data.rooms(task.scan)
-        traj = batch.trajectory[r]
-        traj_arr = np.asarray(traj)
-        goal_sets = [[graph.ix(v) for v in gs] for gs in task.goal_sets]
-        goal_dists = [graph.distances[traj_arr][:, gs].min(axis=1).tolist() for gs in goal_sets]
-        goal_rooms = []
-        for gs in task.goal_sets:
-            letters = {rooms.get(v, "") for v in gs}
-            goal_rooms.append(letters.pop() if len(letters) == 1 else "")
-        ref = _reference_path(graph, traj[0], goal_sets)
-        rows.append(
+    return [
+        episode_row(
+            data,
+            batch.tasks[r],
+            batch.trajectory[r],
             {
-                "task_id": task.instr_id,
-                "scan": task.scan,
-                "split": split,
-                "seed": int(seed),
-                "policy": policy,
-                "task_type": task.task_type,
-                "n_subtasks": len(task.goal_sets),
-                "trajectory": [ids[v] for v in traj],
-                "rooms": [rooms.get(ids[v], "") for v in traj],
-                "regions": [int(regions.get(ids[v], -1)) for v in traj],
-                "step_lengths": graph.distances[traj_arr[:-1], traj_arr[1:]].tolist(),
-                "goal_viewpoints": [list(gs) for gs in task.goal_sets],
-                "goal_dists": goal_dists,
-                "goal_rooms": goal_rooms,
-                "goal_regions": [sorted({int(regions.get(v, -1)) for v in gs}) for gs in task.goal_sets],
-                "actions": list(batch.actions[r]),
-                "ask_steps": list(batch.ask_steps[r]),
-                "ask_reasons": list(batch.ask_reasons[r]),
-                "time_budget": int(batch.traj_len[r]),
-                "ask_budget": int(batch.ask_budget[r]),
-                "reference_path": [ids[v] for v in ref],
-                "reference_length": float(sum(graph.distances[a, b] for a, b in zip(ref[:-1], ref[1:]))),
-                "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
-                "short_path_length": int(task.extra.get("short_path_length", -1)),
-                "long_path_length": int(task.extra.get("long_path_length", -1)),
-                "subtask_completion": ordered_completion(goal_dists, data.config["success_radius"]),
-            }
+                "actions": batch.actions[r],
+                "ask_steps": batch.ask_steps[r],
+                "ask_reasons": batch.ask_reasons[r],
+                "time_budget": batch.traj_len[r],
+                "ask_budget": batch.ask_budget[r],
+            },
+            split,
+            seed,
+            policy,
         )
-    return rows
+        for r in range(recorded)
+    ]
 
 
 def rollout_split(

@@ -242,8 +242,9 @@ class Trainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.iteration = int(state["iteration"])
         self.best = dict(state["best"])
-        self.gens.load(state["generators"])
-        self.order.load(state["order"])
+        if "generators" in state:  # an imported original checkpoint has none: the run's seeded ones continue
+            self.gens.load(state["generators"])
+            self.order.load(state["order"])
 
 
 def final_success(batch: EpisodeBatch, radius: float) -> np.ndarray:
