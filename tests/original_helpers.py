@@ -7,6 +7,7 @@ by later test sessions (the folder name carries the hash).
 
 from __future__ import annotations
 
+import fcntl
 import gzip
 import hashlib
 import json
@@ -31,12 +32,25 @@ def _sha256(path: Path) -> str:
 
 
 def build_original_root(reference: Path, connectivity: Path, cache: Path) -> Path:
-    """The reference's data root under ``cache`` (built on first use; the TSV checked by SHA-256)."""
+    """The reference's data root under ``cache`` (built on first use; the TSV checked by SHA-256).
+
+    A lock file serialises concurrent test workers; the feature store's own cache is built too.
+    """
     expected = (reference / "ResNet-152-imagenet.tsv.sha256").read_text().split()[0]
     root = cache / f"original_vnla_{expected[:16]}"
+    cache.mkdir(parents=True, exist_ok=True)
+    with open(cache / f"{root.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / "complete.json").exists():
+            _build(reference, connectivity, root, expected)
+    return root
+
+
+def _build(reference: Path, connectivity: Path, root: Path, expected: str) -> None:
+    from vnla_tools.io.dataroot import DataRoot
+    from vnla_tools.io.features import open_feature_store
+
     done = root / "complete.json"
-    if done.exists():
-        return root
     if root.exists():
         shutil.rmtree(root)
     (root / "connectivity").mkdir(parents=True)
@@ -63,5 +77,5 @@ def build_original_root(reference: Path, connectivity: Path, cache: Path) -> Pat
     if actual != expected:
         raise RuntimeError(f"fabricated feature TSV has SHA-256 {actual}, expected {expected}")
     partial.rename(tsv)
+    open_feature_store(DataRoot(root)).features(["8WUmhLawc2A"], [0], [0])  # converts the TSV once
     done.write_text(json.dumps({"sha256": expected}))
-    return root
