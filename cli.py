@@ -304,6 +304,30 @@ def check_sim(traces: Path, data: Path | None) -> None:
         sys.exit(1)
 
 
+@vnla.command("check-train")
+@click.argument("capture", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Run folder of the captured checkpoint (from `vnla import-checkpoint`).")
+@data_option
+def check_train_command(capture: Path, run_dir: Path, data: Path | None) -> None:
+    """Replay a captured training iteration of the original VNLA code and print where the toolkit differs.
+
+    Oracles with the executed actions fed in (exact), loss terms from the captured logits (relative
+    1e-5), logits, loss and gradients with the captured dropout masks and samples (relative 1e-4).
+    Exit status 0 only when everything agrees.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    from vnla_tools.agent.train_check import check_train
+
+    report = check_train(capture, run_dir, root_of(data))
+    for line in report.lines():
+        click.echo(line)
+    if not report.ok:
+        sys.exit(1)
+
+
 @vnla.command("report")
 @threads_option()
 @click.option("--runs", "runs", multiple=True, type=click.Path(file_okay=False, path_type=Path),

@@ -8,7 +8,7 @@ import numpy as np
 
 from vnla_tools.nav.actions import ASK, ASK_IGNORE, DONT_ASK
 
-REASONS = ("exceed", "arrive", "deviate", "uncertain", "unmoved", "why_not", "pass", "ignore")
+REASONS = ("exceed", "arrive", "deviate", "uncertain", "unmoved", "why_not", "pass")
 RULE_SETS = {
     "all": ("exceed", "arrive", "deviate", "uncertain", "unmoved", "why_not"),
     "rule_a_e": ("exceed", "arrive", "deviate"),
@@ -72,6 +72,5 @@ def ask_teacher(
         reason[fire] = REASONS.index(name)
         decided |= fire
     ended = np.asarray(ended, bool)
-    target[ended] = ASK_IGNORE
-    reason[ended] = REASONS.index("ignore")
+    target[ended] = ASK_IGNORE  # an ended episode keeps the rules' reason, as the original records it
     return target, reason

@@ -38,6 +38,7 @@ DEFAULTS: dict[str, Any] = {
     "verbal_hard_repeats": "emit",  # emit | drop (compat: repeated look up/down dropped)
     "verbal_easy_empty": "drop",  # drop | keep (compat: empty <ignore> phrases kept)
     "ended_agents": "step",  # step (original) | freeze
+    "reencode": "changed",  # changed | all (original: after a request every row is re-encoded, fresh dropout masks)
     "first_goal": "intent",  # intent | compat (multi-priority <first_goal> handling, oracles.md §6)
     "mp_lookahead": "copy",  # copy | compat (the MP code: a look-ahead passing a goal switches the agent's subtask)
     "sem_single": "mean",  # evaluation time budget of a key with a single training trajectory
@@ -91,6 +92,7 @@ CHOICES: dict[str, tuple[Any, ...]] = {
     "verbal_hard_repeats": ("emit", "drop"),
     "verbal_easy_empty": ("drop", "keep"),
     "ended_agents": ("step", "freeze"),
+    "reencode": ("changed", "all"),
     "first_goal": ("intent", "compat"),
     "mp_lookahead": ("copy", "compat"),
     "mp_ask_head": ("mlp", "lstm"),

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import nn
@@ -28,18 +28,30 @@ from vnla_tools.nav.actions import FIRST_GOAL, FORWARD
 NEG_INF = float("-inf")
 
 
+MaskSource = Callable[[str, tuple[int, ...]], torch.Tensor]
+
+
 class SeededDropout(nn.Module):
-    """Dropout drawing its masks from the model's own ``torch.Generator`` (no global RNG)."""
+    """Dropout drawing its masks from the model's own ``torch.Generator`` (no global RNG).
+
+    A ``mask_source`` (replay hook, e.g. ``vnla check-train``) supplies the keep masks instead:
+    it is called with the layer's name and the input's shape and returns a bool tensor.
+    """
 
     def __init__(self, p: float) -> None:
         super().__init__()
         self.p = p
         self.generator: torch.Generator | None = None
+        self.mask_source: MaskSource | None = None
+        self.name = ""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.training or self.p == 0.0:
             return x
-        keep = torch.rand(x.shape, generator=self.generator, device=x.device) >= self.p
+        if self.mask_source is not None:
+            keep = self.mask_source(self.name, tuple(x.shape)).to(x.device)
+        else:
+            keep = torch.rand(x.shape, generator=self.generator, device=x.device) >= self.p
         return x * keep / (1.0 - self.p)
 
 
@@ -137,6 +149,12 @@ class VNLAModel(nn.Module):
         for sub in self.modules():
             if isinstance(sub, SeededDropout):
                 sub.generator = generator
+
+    def set_mask_source(self, source: MaskSource | None) -> None:
+        """Replay hook: every dropout layer takes its keep masks from ``source`` (None: its generator)."""
+        for name, sub in self.named_modules():
+            if isinstance(sub, SeededDropout):
+                sub.mask_source, sub.name = source, name
 
     def encode(self, ids: torch.Tensor, lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.encoder(ids, lengths)

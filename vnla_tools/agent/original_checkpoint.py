@@ -180,6 +180,7 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path) -> tuple[dict[s
     # the original code's own phrase behaviour (oracles.md §2)
     config["verbal_hard_repeats"] = "drop"
     config["verbal_easy_empty"] = "keep"
+    config["reencode"] = "all"
     config["name"] = "imported"
     validate_config(config, path)
     record = {
@@ -189,6 +190,7 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path) -> tuple[dict[s
             "ask_hidden_size": "= hidden_size (num_ask_layers 1)",
             "verbal_hard_repeats": "drop (the original code's phrases)",
             "verbal_easy_empty": "keep (the original code's phrases)",
+            "reencode": "all (the original re-encodes every row after a request)",
         },
     }
     return config, record

@@ -8,7 +8,7 @@ followed by exactly one backward.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -72,6 +72,9 @@ class Rollout(nn.Module):
         self.to_class = to_class
         self.forward_class = int(np.flatnonzero(self.nav_classes == FORWARD)[0])
         self.walk_classes = np.array([c for c in config["nav_classes"] if c not in (END, START, FIRST_GOAL)], dtype=np.int64)
+        self.reencode_all = config["reencode"] == "all"
+        self.sample_source: Callable[[torch.Tensor], np.ndarray] | None = None  # replay hook: nav samples
+        self.trace: Callable[[dict[str, Any]], None] | None = None  # replay hook: per-step record
 
     @property
     def device(self) -> torch.device:
@@ -134,11 +137,14 @@ class Rollout(nn.Module):
                 own = self._reference_actions(batch, mode.nav_policy, targets, nav_allowed, rng)
                 nav_dist = np.eye(len(self.nav_classes))[np.maximum(self.to_class[own], 0)]
             ask_target, reason = batch.ask_targets(nav_dist, self.forward_class)
-            ask = self._ask_decision(batch, mode, ask_target, out1.ask_logits if use_model else None)
+            ask = self.ask_decision(batch, mode, ask_target, out1.ask_logits if use_model else None)
             changed = batch.request_help(ask == ASK, [REASONS[r] for r in reason])
             if use_model:
                 if len(changed):
-                    ctx, mask = self._reencode(ctx, mask, batch, changed)
+                    if self.reencode_all:  # the original: the whole batch, fresh dropout masks for every row
+                        ctx, mask = self._encode(batch.instructions)
+                    else:
+                        ctx, mask = self._reencode(ctx, mask, batch, changed)
                     cov = torch.zeros(b, ctx.shape[1], self.model.coverage_size, device=dev)
                 out2 = self.model.decode(a_in, torch.from_numpy(ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t)
                 h, c, cov = out2.h, out2.c, out2.cov
@@ -158,13 +164,17 @@ class Rollout(nn.Module):
                     total = step_loss if total is None else total + step_loss
                 own = self._model_actions(out2.nav_logits, out2.nav_softmax, mode, targets, generator)
             action = batch.force(own) if mode.train_conditions else own
+            if self.trace is not None and use_model:
+                self.trace({"t": steps, "pass1": out1, "pass2": out2, "nav_target": targets, "ask_target": ask_target,
+                            "reason": reason, "ask": ask, "sampled": own, "action": action})
             batch.step(action)
             prev_action = action
             prev_ask = ask
             steps += 1
         return RolloutResult(total, nav_sum, ask_sum, steps)
 
-    def _ask_decision(self, batch: EpisodeBatch, mode: RolloutMode, target: np.ndarray, logits: torch.Tensor | None) -> np.ndarray:
+    def ask_decision(self, batch: EpisodeBatch, mode: RolloutMode, target: np.ndarray, logits: torch.Tensor | None) -> np.ndarray:
+        """The ask actions of a step (``<ignore>`` for ended episodes, never ``ask`` without budget)."""
         policy = mode.ask_policy
         if policy == "learned":
             ask = target.copy() if mode.train_conditions else logits.argmax(dim=1).cpu().numpy()
@@ -185,7 +195,9 @@ class Rollout(nn.Module):
     def _model_actions(
         self, logits: torch.Tensor, soft: torch.Tensor, mode: RolloutMode, targets: np.ndarray | None, generator: torch.Generator
     ) -> np.ndarray:
-        if mode.train_conditions and mode.nav_feedback == "sample":
+        if mode.train_conditions and mode.nav_feedback == "sample" and self.sample_source is not None:
+            cls = self.sample_source(soft)
+        elif mode.train_conditions and mode.nav_feedback == "sample":
             cls = torch.multinomial(soft.detach().float().cpu(), 1, generator=generator).squeeze(1).numpy()
         elif mode.train_conditions and mode.nav_feedback == "teacher":
             return np.where(targets == IGNORE, END, targets)
