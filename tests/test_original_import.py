@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 import torch
 
-from original_helpers import CHECKPOINT, build_original_root
+from original_helpers import CHECKPOINT
 from vnla_tools.agent.checkpoint import load_checkpoint, save_checkpoint
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
@@ -39,29 +39,8 @@ TOL = 1e-4
 
 
 @pytest.fixture(scope="session")
-def reference(golden_dir: Path) -> Path:
-    folder = golden_dir / "original_vnla"
-    if not (folder / CHECKPOINT).exists():
-        pytest.skip("the original VNLA reference run is not in ../shared/golden")
-    return folder
-
-
-@pytest.fixture(scope="session")
-def root(request, reference: Path, real_root: Path) -> DataRoot:
-    cache = Path(request.config.cache.mkdir("original_vnla"))
-    return DataRoot(build_original_root(reference, real_root / "connectivity", cache))
-
-
-@pytest.fixture(scope="session")
-def run_dir(tmp_path_factory, reference: Path, root: DataRoot) -> Path:
-    out = tmp_path_factory.mktemp("imported") / "run"
-    import_checkpoint(reference / CHECKPOINT, out, root=root)
-    return out
-
-
-@pytest.fixture(scope="session")
-def original(reference: Path) -> dict:
-    return torch.load(reference / CHECKPOINT, weights_only=False)
+def original(original_reference: Path) -> dict:
+    return torch.load(original_reference / CHECKPOINT, weights_only=False)
 
 
 def _gz(path: Path):
@@ -72,23 +51,23 @@ def _gz(path: Path):
 # --- the run folder -------------------------------------------------------------------------
 
 
-def test_import_writes_a_run_folder(run_dir: Path, reference: Path, original: dict) -> None:
-    config = run_config(run_dir)
+def test_import_writes_a_run_folder(original_run: Path, original_reference: Path, original: dict) -> None:
+    config = run_config(original_run)
     hp = original["hparams"]
     assert (config["hidden_size"], config["word_embed_size"], config["ask_hidden_size"], config["batch_size"]) == (128, 64, 128, 20)
     assert config["max_ask_budget"] == hp.max_ask_budget == 20 and config["verbal_hard_repeats"] == "drop"
-    assert read_vocab(run_dir / "vocab.txt").tokens == original["vocab"]
-    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert read_vocab(original_run / "vocab.txt").tokens == original["vocab"]
+    manifest = json.loads((original_run / "manifest.json").read_text())
     source = manifest["imported_from"]
-    assert source["sha256"] == hashlib.sha256((reference / CHECKPOINT).read_bytes()).hexdigest()
+    assert source["sha256"] == hashlib.sha256((original_reference / CHECKPOINT).read_bytes()).hexdigest()
     assert source["iteration"] == 400
     record = manifest["hparam_mapping"]
     assert set(record["mapped"]) | set(record["ignored"]) == set(vars(hp))
-    state = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    state = load_checkpoint(original_run / "checkpoints" / "last.pt")
     for name, toolkit in WEIGHT_TABLE:
         assert torch.equal(state["model"][toolkit], original["model_state_dict"][name]), name
     assert set(state["original_unused"]) == {"encoder.encoder2decoder.weight", "encoder.encoder2decoder.bias"}
-    assert (run_dir / "checkpoints" / "best_val_seen.pt").exists()
+    assert (original_run / "checkpoints" / "best_val_seen.pt").exists()
 
 
 # --- parity ---------------------------------------------------------------------------------
@@ -97,11 +76,11 @@ def test_import_writes_a_run_folder(run_dir: Path, reference: Path, original: di
 AGENT_OF_TRIPLE = {(0, -1, 0): LEFT, (0, 1, 0): RIGHT, (0, 0, 1): UP, (0, 0, -1): DOWN, (0, 0, 0): END}
 
 
-def test_evaluate_no_ask_walks_the_original_trajectories(run_dir: Path, root: DataRoot, reference: Path, tmp_path: Path) -> None:
-    config = run_config(run_dir)
-    metrics, out = evaluate(root, config, split="test_unseen", seeds=DEFAULT_SEEDS[:2], ask_policy="none", run_dir=run_dir, out_dir=tmp_path / "eval", progress=False)
+def test_evaluate_no_ask_walks_the_original_trajectories(original_run: Path, original_root: DataRoot, original_reference: Path, tmp_path: Path) -> None:
+    config = run_config(original_run)
+    metrics, out = evaluate(original_root, config, split="test_unseen", seeds=DEFAULT_SEEDS[:2], ask_policy="none", run_dir=original_run, out_dir=tmp_path / "eval", progress=False)
     episodes = pd.read_parquet(out / "episodes.parquet")
-    results = _gz(reference / "results_noask_test_unseen.json.gz")
+    results = _gz(original_reference / "results_noask_test_unseen.json.gz")
     assert len(episodes) == 2 * len(results) == 300
     for seed, group in episodes.groupby("seed"):
         ours = {row.task_id: row for row in group.itertuples()}
@@ -111,23 +90,23 @@ def test_evaluate_no_ask_walks_the_original_trajectories(run_dir: Path, root: Da
             assert list(row.trajectory) == [p[0] for p in item["trajectory"]], (seed, item["instr_id"])
             kinds = [FORWARD if t[0] >= 1 else AGENT_OF_TRIPLE[tuple(t)] for t in item["agent_nav"]]
             assert list(row.actions) == kinds, (seed, item["instr_id"])
-    printed = json.loads((reference / "score_summaries_test_unseen.json").read_text())["noask_unseen"]["multi_seed_summary_printed"]
+    printed = json.loads((original_reference / "score_summaries_test_unseen.json").read_text())["noask_unseen"]["multi_seed_summary_printed"]
     for key in ("success_rate", "oracle_rate", "room_success_rate"):
         assert abs(100 * metrics[key] - printed[key]["mean"]) <= 0.005
     for key in ("nav_error", "length", "steps"):
         assert abs(metrics[key] - printed[key]["mean"]) <= 0.005
 
 
-def test_decoder_logits_equal_the_originals_at_every_step(run_dir: Path, root: DataRoot, reference: Path) -> None:
+def test_decoder_logits_equal_the_originals_at_every_step(original_run: Path, original_root: DataRoot, original_reference: Path) -> None:
     """Every captured episode of the 5 seeds, with the original's help budgets (an ask-head input)."""
-    config = run_config(run_dir)
-    capture = _gz(reference / "logits_noask_test_unseen.json.gz")
-    data = AgentData(root, config)
+    config = run_config(original_run)
+    capture = _gz(original_reference / "logits_noask_test_unseen.json.gz")
+    data = AgentData(original_root, config)
     data.load_scans(["train", "test_unseen"])
     tasks = {t.instr_id: t for t in data.tasks("test_unseen")}
-    vocab = read_vocab(run_dir / "vocab.txt")
+    vocab = read_vocab(original_run / "vocab.txt")
     model = VNLAModel(config, len(vocab))
-    model.load_state_dict(load_checkpoint(run_dir / "checkpoints" / "last.pt")["model"])
+    model.load_state_dict(load_checkpoint(original_run / "checkpoints" / "last.pt")["model"])
     model.eval()
     rollout = Rollout(model, vocab, config)
     calls: list[dict] = []
@@ -178,9 +157,9 @@ def test_decoder_logits_equal_the_originals_at_every_step(run_dir: Path, root: D
 
 
 @pytest.mark.parametrize("name,key", [("results_noask_test_unseen.json.gz", "noask_unseen"), ("results_learned_test_unseen.json.gz", "learned_unseen")])
-def test_score_reproduces_what_the_original_printed(name: str, key: str, root: DataRoot, reference: Path, tmp_path: Path) -> None:
-    metrics = score_results(reference / name, root.task_file("asknav", "test_unseen"), root, tmp_path / "score", seed=983)
-    printed = json.loads((reference / "score_summaries_test_unseen.json").read_text())[key]["per_seed_printed (seeds 123,435,6757,867,983)"][-1]
+def test_score_reproduces_what_the_original_printed(name: str, key: str, original_root: DataRoot, original_reference: Path, tmp_path: Path) -> None:
+    metrics = score_results(original_reference / name, original_root.task_file("asknav", "test_unseen"), original_root, tmp_path / "score", seed=983)
+    printed = json.loads((original_reference / "score_summaries_test_unseen.json").read_text())[key]["per_seed_printed (seeds 123,435,6757,867,983)"][-1]
     stats = metrics["original_ask_stats"]
     for field in ("success_rate", "oracle_rate", "room_success_rate", "agent_ratio", "teacher_ratio"):
         value = stats[field] if field in stats else metrics[field]
@@ -189,24 +168,24 @@ def test_score_reproduces_what_the_original_printed(name: str, key: str, root: D
         assert abs(metrics[field] - printed[field]) <= 0.005 + 1e-9, field
     assert abs(stats["queries_per_ep"] - printed["queries_per_ep"]) <= 0.05
     episodes = pd.read_parquet(tmp_path / "score" / "episodes.parquet")
-    results = _gz(reference / name)
+    results = _gz(original_reference / name)
     assert [len(a) for a in episodes["ask_steps"]] == [sum(x == 1 for x in r["agent_ask"]) for r in results]
 
 
 # --- training continues ---------------------------------------------------------------------
 
 
-def test_train_resume_continues_an_imported_run(run_dir: Path, root: DataRoot, tmp_path: Path) -> None:
+def test_train_resume_continues_an_imported_run(original_run: Path, original_root: DataRoot, tmp_path: Path) -> None:
     import shutil
 
     run = tmp_path / "run"
-    shutil.copytree(run_dir, run)
+    shutil.copytree(original_run, run)
     last = run / "checkpoints" / "last.pt"
     state = load_checkpoint(last)
     state["config"]["val_max_tasks"] = 20  # keep the validation at the end short
     save_checkpoint(state, last)
     before = {k: v.clone() for k, v in state["model"].items()}
-    summary = train(state["config"], root, run, resume=True, n_iters=402, progress=False)
+    summary = train(state["config"], original_root, run, resume=True, n_iters=402, progress=False)
     assert summary.iterations == 402
     after = load_checkpoint(last)
     assert after["iteration"] == 402
@@ -259,11 +238,11 @@ def test_tampered_checkpoints_are_refused_and_nothing_written(original: dict, tm
     assert [p.name for p in tmp_path.iterdir()] == ["tampered.ckpt"]
 
 
-def test_mp_and_oc_kinds_are_refused_with_what_is_missing(reference: Path, tmp_path: Path) -> None:
+def test_mp_and_oc_kinds_are_refused_with_what_is_missing(original_reference: Path, tmp_path: Path) -> None:
     with pytest.raises(DataError, match="multi-priority agent"):
-        import_checkpoint(reference / CHECKPOINT, tmp_path / "mp", kind="mp")
+        import_checkpoint(original_reference / CHECKPOINT, tmp_path / "mp", kind="mp")
     with pytest.raises(DataError, match="COM module"):
-        import_checkpoint(reference / CHECKPOINT, tmp_path / "oc", kind="oc")
+        import_checkpoint(original_reference / CHECKPOINT, tmp_path / "oc", kind="oc")
     assert not any(tmp_path.iterdir())
 
 
@@ -276,26 +255,26 @@ def _write(tmp_path: Path, items: list) -> Path:
     return path
 
 
-def test_score_locates_bad_results(root: DataRoot, reference: Path, tmp_path: Path) -> None:
-    items = _gz(reference / "results_noask_test_unseen.json.gz")
-    tasks = root.task_file("asknav", "test_unseen")
+def test_score_locates_bad_results(original_root: DataRoot, original_reference: Path, tmp_path: Path) -> None:
+    items = _gz(original_reference / "results_noask_test_unseen.json.gz")
+    tasks = original_root.task_file("asknav", "test_unseen")
     out = tmp_path / "out"
     bad = [dict(i) for i in items]
     bad[3] = dict(bad[3], instr_id="999999_0")
     with pytest.raises(DataError, match=r"item 3: instr_id 999999_0 is not a task"):
-        score_results(_write(tmp_path, bad), tasks, root, out)
+        score_results(_write(tmp_path, bad), tasks, original_root, out)
     with pytest.raises(DataError, match=r"have no results item"):
-        score_results(_write(tmp_path, items[:-1]), tasks, root, out)
+        score_results(_write(tmp_path, items[:-1]), tasks, original_root, out)
     bad = [dict(i) for i in items]
     other = next(i["trajectory"][0] for i in items if i["scan"] == bad[5]["scan"] and i["trajectory"][0][0] != bad[5]["trajectory"][0][0])
     bad[5] = dict(bad[5], trajectory=[other] + bad[5]["trajectory"][1:])
     with pytest.raises(DataError, match=r"item 5 .*starts at"):
-        score_results(_write(tmp_path, bad), tasks, root, out)
+        score_results(_write(tmp_path, bad), tasks, original_root, out)
     bad = [dict(i) for i in items]
-    graph = load_graphs(root, [bad[7]["scan"]])[bad[7]["scan"]]
+    graph = load_graphs(original_root, [bad[7]["scan"]])[bad[7]["scan"]]
     start = graph.index[bad[7]["trajectory"][0][0]]
     far = graph.ids[int(np.argmax(graph.distances[start]))]
     bad[7] = dict(bad[7], trajectory=bad[7]["trajectory"][:1] + [[far, 0.0, 0.0]], agent_nav=[[1, 0, 0]], agent_ask=[0], teacher_ask=[0], teacher_ask_reason=["pass"])
     with pytest.raises(DataError, match=r"item 7 .*step 0 .* is not an edge"):
-        score_results(_write(tmp_path, bad), tasks, root, out)
+        score_results(_write(tmp_path, bad), tasks, original_root, out)
     assert not out.exists()

@@ -290,8 +290,12 @@ def _masks(capture: dict[str, Any]) -> Iterator[tuple[str, tuple[int, ...], torc
         yield DROPOUT_NAMES.get(call["module"], call["module"]), shape, torch.from_numpy(keep), int(call["index"])
 
 
+class _OutOfStep(Exception):
+    """The toolkit's dropout calls left the captured sequence (the rollout took another path)."""
+
+
 class _MaskReplay:
-    """The captured keep masks, handed out in call order; a layer or shape out of step is a DataError."""
+    """The captured keep masks, handed out in call order; a layer or shape out of step stops the replay."""
 
     def __init__(self, capture: dict[str, Any]) -> None:
         self.masks = list(_masks(capture))
@@ -299,10 +303,10 @@ class _MaskReplay:
 
     def __call__(self, name: str, shape: tuple[int, ...]) -> torch.Tensor:
         if self.next >= len(self.masks):
-            raise DataError(f"dropout call {self.next} ({name} {shape}) beyond the {len(self.masks)} captured", field="dropout_calls")
+            raise _OutOfStep(f"dropout call {self.next}: toolkit {name} {shape}, beyond the {len(self.masks)} captured")
         want_name, want_shape, keep, index = self.masks[self.next]
         if (name, shape) != (want_name, want_shape):
-            raise DataError(f"dropout call {index}: toolkit {name} {shape}, original {want_name} {want_shape}", field="dropout_calls")
+            raise _OutOfStep(f"dropout call {index}: toolkit {name} {shape}, original {want_name} {want_shape}")
         self.next += 1
         return keep
 
@@ -322,7 +326,11 @@ def replay_model(setup: _Setup, report: TrainCheckReport) -> None:
     records: list[dict[str, Any]] = []
     rollout.trace = records.append
     mode = RolloutMode("model", "learned", train_conditions=True, nav_feedback="sample", compute_loss=True)
-    result = rollout(setup.batch(), mode, torch.Generator(), np.random.default_rng(0))
+    try:
+        result = rollout(setup.batch(), mode, torch.Generator(), np.random.default_rng(0))
+    except _OutOfStep as exc:
+        report.equal("model", len(records), None, "dropout call sequence", str(exc), "in step")
+        return
     report.equal("model", None, None, "dropout calls", masks.next, len(masks.masks))
     report.equal("model", None, None, "steps", len(records), len(capture["steps"]))
     for step, rec in zip(capture["steps"], records):
@@ -352,10 +360,10 @@ def replay_model(setup: _Setup, report: TrainCheckReport) -> None:
 
 def check_train(capture_path: Path, run_dir: Path, root: DataRoot) -> TrainCheckReport:
     """Replay a captured original training iteration through the toolkit (see module docstring)."""
+    if run_config(Path(run_dir))["reencode"] != "all":
+        raise DataError("the run re-encodes only the changed rows; the original re-encodes all (config reencode: all)", path=run_dir, field="reencode")
     capture = read_capture(Path(capture_path))
     setup = _Setup(capture, Path(run_dir), root)
-    if setup.config["reencode"] != "all":
-        raise DataError("the run re-encodes only the changed rows; the original re-encodes all (config reencode: all)", path=run_dir, field="reencode")
     report = TrainCheckReport(steps=len(capture["steps"]), rows=len(capture["batch"]))
     _check_budgets(setup, report)
     targets = replay_oracles(setup, report)
