@@ -309,6 +309,7 @@ def check_sim(traces: Path, data: Path | None) -> None:
 @click.option("--run", "run_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Run folder of the captured checkpoint (from `vnla import-checkpoint`).")
 @data_option
+@threads_option(uses_torch=True)
 def check_train_command(capture: Path, run_dir: Path, data: Path | None) -> None:
     """Replay a captured training iteration of the original VNLA code and print where the toolkit differs.
 
@@ -316,9 +317,6 @@ def check_train_command(capture: Path, run_dir: Path, data: Path | None) -> None
     1e-5), logits, loss and gradients with the captured dropout masks and samples (relative 1e-4).
     Exit status 0 only when everything agrees.
     """
-    import torch
-
-    torch.set_num_threads(1)
     from vnla_tools.agent.train_check import check_train
 
     report = check_train(capture, run_dir, root_of(data))
@@ -460,6 +458,7 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
 @data_option
 @click.option("--kind", type=click.Choice(["auto", "vnla", "oc", "mp"]), default="auto", show_default=True,
               help="Which code wrote the checkpoint: VNLA, the VNLA_OC fork or the VNLA_MP fork (auto: from its tensors).")
+@threads_option(uses_torch=True)
 def import_checkpoint_command(ckpt: Path, out: Path, data: Path | None, kind: str) -> None:
     """Turn a checkpoint of the original VNLA train.py into a run folder for evaluate, train --resume and report.
 
@@ -484,6 +483,7 @@ def import_checkpoint_command(ckpt: Path, out: Path, data: Path | None, kind: st
 @click.option("--split", default=None, help="Split name to record [default: from the task file name].")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed label to record for these episodes.")
 @click.option("--radius", type=float, default=None, help="Success radius in metres [default: 2.0].")
+@threads_option()
 def score_command(results: Path, tasks_file: Path, data: Path | None, out: Path, split: str | None, seed: int,
                   radius: float | None) -> None:
     """Score a results file of the original VNLA code (or the MP fork) in the toolkit's schema."""
