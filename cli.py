@@ -458,8 +458,10 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
 @data_option
 @click.option("--kind", type=click.Choice(["auto", "vnla", "oc", "mp"]), default="auto", show_default=True,
               help="Which code wrote the checkpoint: VNLA, the VNLA_OC fork or the VNLA_MP fork (auto: from its tensors).")
+@click.option("--com", "com_matrix", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="VNLA_OC: the co-occurrence matrix the run was trained with (matrix.pt, or a build-com .pt).")
 @threads_option(uses_torch=True)
-def import_checkpoint_command(ckpt: Path, out: Path, data: Path | None, kind: str) -> None:
+def import_checkpoint_command(ckpt: Path, out: Path, data: Path | None, kind: str, com_matrix: Path | None) -> None:
     """Turn a checkpoint of the original VNLA train.py into a run folder for evaluate, train --resume and report.
 
     The file is unpickled with a restricted unpickler (tensors, plain containers, argparse.Namespace);
@@ -467,7 +469,7 @@ def import_checkpoint_command(ckpt: Path, out: Path, data: Path | None, kind: st
     """
     from vnla_tools.agent.original_checkpoint import import_checkpoint
 
-    manifest = import_checkpoint(ckpt, out, kind=kind, root=root_of(data) if data is not None else None)
+    manifest = import_checkpoint(ckpt, out, kind=kind, root=root_of(data) if data is not None else None, com_matrix=com_matrix)
     source = manifest["imported_from"]
     click.echo(f"import-checkpoint: {source['kind']} checkpoint, iteration {source['iteration']}, "
                f"{len(manifest['weights'])} tensors -> {out}")

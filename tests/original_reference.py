@@ -64,14 +64,35 @@ class Attention(nn.Module):
         self.cov_linear = nn.Linear(cov, dim)
 
 
+class ObjectDetection(nn.Module):
+    """VNLA_OC's COM module: sigmoid(detection(feature)) @ matrix."""
+
+    def __init__(self, hp: argparse.Namespace, matrix: torch.Tensor) -> None:
+        super().__init__()
+        d = hp.img_feature_size
+        self.matrix = matrix
+        self.detection = nn.Sequential(
+            nn.Linear(d, d // 2), nn.ReLU(), nn.Dropout(hp.dropout_ratio),
+            nn.Linear(d // 2, d // 4), nn.ReLU(), nn.Dropout(hp.dropout_ratio),
+            nn.Linear(d // 4, matrix.shape[0]), nn.Sigmoid(),
+        )
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        return self.detection(feat) @ self.matrix
+
+
 class Decoder(nn.Module):
-    def __init__(self, hp: argparse.Namespace) -> None:
+    def __init__(self, hp: argparse.Namespace, matrix: torch.Tensor | None = None) -> None:
         super().__init__()
         h = hp.hidden_size
+        extra = 0
+        if matrix is not None:
+            self.object_detection = ObjectDetection(hp, matrix)
+            extra = matrix.shape[0]
         self.nav_embedding = nn.Embedding(8, hp.nav_embed_size, padding_idx=0)
         self.ask_embedding = nn.Embedding(4, hp.ask_embed_size)
         self.budget_embedding = nn.Embedding(hp.max_ask_budget, hp.budget_embed_size)
-        self.lstm = nn.LSTM(hp.nav_embed_size + hp.ask_embed_size + hp.img_feature_size, h, 1)
+        self.lstm = nn.LSTM(hp.nav_embed_size + hp.ask_embed_size + hp.img_feature_size + extra, h, 1)
         self.attention_layer = Attention(h, hp.coverage_size)
         self.nav_predictor = nn.Linear(h, 6)
         self.ask_predictor = nn.Sequential(
@@ -80,7 +101,10 @@ class Decoder(nn.Module):
 
     def step(self, nav_in, ask_in, feat, state, ctx, ctx_mask, cov, nav_mask, budget=None, ask_mask=None):
         """One pass: (new state, new coverage, nav logit, ask logit or None)."""
-        x = torch.cat([self.nav_embedding(nav_in), self.ask_embedding(ask_in), feat], 1)
+        parts = [self.nav_embedding(nav_in), self.ask_embedding(ask_in), feat]
+        if hasattr(self, "object_detection"):
+            parts.append(self.object_detection(feat))
+        x = torch.cat(parts, 1)
         out, state = self.lstm(x.unsqueeze(0), state)
         h = out.squeeze(0)
         att = self.attention_layer
@@ -100,10 +124,10 @@ class Decoder(nn.Module):
 
 
 class OriginalModel(nn.Module):
-    def __init__(self, hp: argparse.Namespace, vocab: int) -> None:
+    def __init__(self, hp: argparse.Namespace, vocab: int, matrix: torch.Tensor | None = None) -> None:
         super().__init__()
         self.encoder = Encoder(vocab, hp.word_embed_size, hp.hidden_size)
-        self.decoder = Decoder(hp)
+        self.decoder = Decoder(hp, matrix)
 
 
 def _features():
@@ -137,15 +161,20 @@ def episodes(root: Path, split: str) -> list[dict]:
     return out
 
 
-def recompute(root: Path, split: str, budgets_of: dict[str, int]) -> dict[str, dict]:
-    """instr_id -> {path, nav1, ask, nav2} of the original no-ask evaluation, all episodes in one batch."""
-    raw = torch.load(CHECKPOINT, weights_only=False)
+def recompute(
+    root: Path, split: str, budgets_of: dict[str, int], checkpoint: Path = CHECKPOINT, matrix: Path | None = None, limit: int | None = None
+) -> dict[str, dict]:
+    """instr_id -> {path, nav1, ask, nav2} of the original no-ask evaluation, all episodes in one batch.
+
+    ``matrix``: a VNLA_OC checkpoint's co-occurrence matrix file; ``limit``: the first episodes only.
+    """
+    raw = torch.load(checkpoint, weights_only=False)
     hp, vocab = raw["hparams"], raw["vocab"]
-    model = OriginalModel(hp, len(vocab))
+    model = OriginalModel(hp, len(vocab), None if matrix is None else torch.load(matrix).float())
     model.load_state_dict(raw["model_state_dict"], strict=True)
     model.eval()
     index = {w: i for i, w in enumerate(vocab)}
-    eps = episodes(root, split)
+    eps = episodes(root, split)[:limit]
     table = eval_budgets(root, hp.max_episode_length)
     traj_len = np.array([min(hp.max_episode_length, int(round(table.get(e["key"], hp.max_episode_length)))) for e in eps])
     queries = np.array([budgets_of[e["instr_id"]] for e in eps])
@@ -203,9 +232,10 @@ def recompute(root: Path, split: str, budgets_of: dict[str, int]) -> dict[str, d
     return records
 
 
-def toolkit_logits(root: Path, run: Path, split: str, budgets_of: dict[str, int]) -> dict[str, dict]:
+def toolkit_logits(root: Path, run: Path, split: str, budgets_of: dict[str, int], limit: int | None = None) -> dict[str, dict]:
     """instr_id -> {nav1, ask, nav2} from the toolkit's rollout of the imported run (decoder hooked), one batch."""
     from vnla_tools.agent.checkpoint import load_checkpoint
+    from vnla_tools.agent.com_module import build_com_module
     from vnla_tools.agent.data import AgentData
     from vnla_tools.agent.env import EnvSettings, EpisodeBatch
     from vnla_tools.agent.evaluator import run_config
@@ -217,9 +247,9 @@ def toolkit_logits(root: Path, run: Path, split: str, budgets_of: dict[str, int]
     config = run_config(run)
     data = AgentData(DataRoot(root), config)
     data.load_scans(["train", split])
-    tasks = data.tasks(split)
+    tasks = data.tasks(split)[:limit]
     vocab = read_vocab(run / "vocab.txt")
-    model = VNLAModel(config, len(vocab))
+    model = VNLAModel(config, len(vocab), build_com_module(config, DataRoot(root)))
     model.load_state_dict(load_checkpoint(run / "checkpoints" / "last.pt")["model"])
     model.eval()
     calls = []
@@ -243,11 +273,12 @@ def toolkit_logits(root: Path, run: Path, split: str, budgets_of: dict[str, int]
             "nav1": [calls[2 * t][0][r].tolist() for t in range(steps)],
             "ask": [calls[2 * t][1][r].tolist() for t in range(steps)],
             "nav2": [calls[2 * t + 1][0][r].tolist() for t in range(steps)],
+            "path": [data.graphs[task.scan].ids[v] for v in batch.trajectory[r]],
         }
     return out
 
 
-def _max_diff(a: list[list[float]], b: list[list[float]]) -> float:
+def max_logit_difference(a: list[list[float]], b: list[list[float]]) -> float:
     x, y = np.array(a, dtype=np.float64), np.array(b, dtype=np.float64)
     if x.shape != y.shape or not (np.isinf(x) == np.isinf(y)).all():
         return math.inf
@@ -277,7 +308,7 @@ def main() -> int:
         steps = 0
         for iid, rec in reference.items():
             for key in ("nav1", "ask", "nav2"):
-                worst = max(worst, _max_diff(rec[key], logits[iid][key]))
+                worst = max(worst, max_logit_difference(rec[key], logits[iid][key]))
             steps += len(rec["nav2"])
         ok = not paths_differ and worst <= 1e-4
         failures += not ok

@@ -238,10 +238,10 @@ def test_tampered_checkpoints_are_refused_and_nothing_written(original: dict, tm
     assert [p.name for p in tmp_path.iterdir()] == ["tampered.ckpt"]
 
 
-def test_mp_and_oc_kinds_are_refused_with_what_is_missing(original_reference: Path, tmp_path: Path) -> None:
+def test_mp_is_refused_and_a_wrong_kind_named(original_reference: Path, tmp_path: Path) -> None:
     with pytest.raises(DataError, match="multi-priority agent"):
         import_checkpoint(original_reference / CHECKPOINT, tmp_path / "mp", kind="mp")
-    with pytest.raises(DataError, match="COM module"):
+    with pytest.raises(DataError, match="those of a vnla checkpoint, not of --kind oc"):
         import_checkpoint(original_reference / CHECKPOINT, tmp_path / "oc", kind="oc")
     assert not any(tmp_path.iterdir())
 
@@ -278,3 +278,44 @@ def test_score_locates_bad_results(original_root: DataRoot, original_reference: 
     with pytest.raises(DataError, match=r"item 7 .*step 0 .* is not an edge"):
         score_results(_write(tmp_path, bad), tasks, original_root, out)
     assert not out.exists()
+
+
+# --- VNLA_OC ---------------------------------------------------------------------------------
+
+
+def _oc_checkpoint(original: dict, tmp_path: Path) -> tuple[Path, Path]:
+    """The reference checkpoint grown into a VNLA_OC one: a detection head (2048 -> 1024 -> 512 -> 320)
+    and 320 more decoder LSTM inputs, drawn from a seeded generator; a random 320 x 320 matrix."""
+    gen = torch.Generator().manual_seed(7)
+    state = dict(original["model_state_dict"])
+    for i, (n_in, n_out) in zip((0, 3, 6), ((2048, 1024), (1024, 512), (512, 320))):
+        state[f"decoder.object_detection.detection.{i}.weight"] = (torch.rand(n_out, n_in, generator=gen) - 0.5) * (2 / n_in ** 0.5)
+        state[f"decoder.object_detection.detection.{i}.bias"] = (torch.rand(n_out, generator=gen) - 0.5) * 0.1
+    w = state["decoder.lstm.weight_ih_l0"]
+    state["decoder.lstm.weight_ih_l0"] = torch.cat([w, (torch.rand(w.shape[0], 320, generator=gen) - 0.5) * 0.2], dim=1)
+    hparams = argparse.Namespace(**vars(original["hparams"]), num_detection_layers=2)
+    optim = {"state": {}, "param_groups": [dict(original["optim_state_dict"]["param_groups"][0], params=list(range(len(state))))]}
+    path = tmp_path / "oc_learned_val_seen.ckpt"
+    torch.save(dict(original, model_state_dict=state, hparams=hparams, optim_state_dict=optim), path)
+    matrix = tmp_path / "matrix.pt"
+    torch.save(torch.rand(320, 320, generator=gen) / 16, matrix)
+    return path, matrix
+
+
+def test_oc_checkpoint_imports_and_matches_an_independent_forward(original: dict, original_root: DataRoot, tmp_path: Path) -> None:
+    from original_reference import max_logit_difference, recompute, toolkit_logits
+
+    path, matrix = _oc_checkpoint(original, tmp_path)
+    with pytest.raises(DataError, match="needs the co-occurrence matrix"):
+        import_checkpoint(path, tmp_path / "no_matrix")
+    run = tmp_path / "oc_run"
+    manifest = import_checkpoint(path, run, com_matrix=matrix)
+    assert manifest["imported_from"]["kind"] == "oc" and manifest["com_matrix"]["shape"] == [320, 320]
+    budgets = {t: 2 for t in [f"{i['path_id']}_0" for i in json.loads(original_root.task_file("asknav", "test_unseen").read_text())]}
+    ours = toolkit_logits(original_root.path, run, "test_unseen", budgets, limit=40)
+    theirs = recompute(original_root.path, "test_unseen", budgets, checkpoint=path, matrix=matrix, limit=40)
+    assert set(ours) == set(theirs) and len(ours) == 40
+    for iid, rec in theirs.items():
+        assert ours[iid]["path"] == rec["path"], iid
+        for key in ("nav1", "ask", "nav2"):
+            assert max_logit_difference(ours[iid][key], rec[key]) <= TOL, (iid, key)

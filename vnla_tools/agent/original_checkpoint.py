@@ -5,7 +5,8 @@ best_metrics, data_idx, vocab}`` with ``torch.save``. It is read with torch's re
 (``weights_only``) unpickler that admits only plain containers, tensors and
 ``argparse.Namespace``; a file that needs anything else is refused before any of it runs.
 
-Every original tensor maps onto one toolkit tensor (:data:`WEIGHT_TABLE`); the original's
+Every original tensor maps onto one toolkit tensor (:data:`WEIGHT_TABLE`, plus
+:data:`OC_WEIGHT_TABLE` for the VNLA_OC fork's COM module); the original's
 ``encoder.encoder2decoder`` layer, whose output the original rollout discards, has no toolkit
 counterpart and is carried along unused in the checkpoint (:data:`UNUSED_WEIGHTS`). The Adam
 state follows the same table. Every hparam is mapped (:data:`HPARAM_MAP`), checked to hold the
@@ -27,6 +28,7 @@ from typing import Any
 import torch
 
 from vnla_tools import __version__
+from vnla_tools.agent.com_module import build_com_module, com_manifest
 from vnla_tools.agent.config import DEFAULTS, validate_config
 from vnla_tools.agent.model import VNLAModel
 from vnla_tools.agent.vocab import Vocab
@@ -67,6 +69,10 @@ WEIGHT_TABLE: tuple[tuple[str, str], ...] = (
     ("decoder.ask_predictor.3.bias", "ask_head.3.bias"),
 )
 UNUSED_WEIGHTS = ("encoder.encoder2decoder.weight", "encoder.encoder2decoder.bias")
+# VNLA_OC: the COM module's detection head (Linear, ReLU, Dropout twice, Linear, Sigmoid) -> the toolkit's ComModule
+OC_WEIGHT_TABLE: tuple[tuple[str, str], ...] = tuple(
+    (f"decoder.object_detection.detection.{i}.{kind}", f"extra_module.detector.{i}.{kind}") for i in (0, 3, 6) for kind in ("weight", "bias")
+)
 
 # hparam -> toolkit config key (same meaning, same value)
 HPARAM_MAP: dict[str, str] = {
@@ -141,8 +147,11 @@ def detect_kind(state: dict[str, torch.Tensor]) -> str:
     return "vnla"
 
 
-def config_from_hparams(hparams: argparse.Namespace, path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(toolkit config, mapping record) from the original hparams; an unsupported value is a DataError."""
+def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(toolkit config, mapping record) from the original hparams; an unsupported value is a DataError.
+
+    ``com_matrix`` (VNLA_OC): the co-occurrence matrix file the run was trained with.
+    """
     values = vars(hparams)
     config = dict(DEFAULTS)
     mapped: dict[str, str] = {}
@@ -166,6 +175,10 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path) -> tuple[dict[s
             if value:
                 config["ask_baseline"] = ASK_BASELINE_FLAGS[name]
             mapped[name] = "ask_baseline"
+        elif name == "num_detection_layers" and com_matrix is not None:
+            if value != 2:
+                raise DataError(f"the toolkit's COM module has 2 detection layers, not {value!r}", path=path, field=f"hparams.{name}")
+            mapped[name] = "checked: 2 (com.hidden_sizes)"
         elif name == "teacher_ask":
             if value:
                 raise DataError("training with teacher_ask (asks by the teacher, no ask loss) has no toolkit counterpart", path=path, field="hparams.teacher_ask")
@@ -181,6 +194,9 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path) -> tuple[dict[s
     config["verbal_hard_repeats"] = "drop"
     config["verbal_easy_empty"] = "keep"
     config["reencode"] = "all"
+    if com_matrix is not None:
+        feat = int(config["img_feature_size"])
+        config["com"] = {"path": str(Path(com_matrix).resolve()), "hidden_sizes": [feat // 2, feat // 4]}
     config["name"] = "imported"
     validate_config(config, path)
     record = {
@@ -191,17 +207,26 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path) -> tuple[dict[s
             "verbal_hard_repeats": "drop (the original code's phrases)",
             "verbal_easy_empty": "keep (the original code's phrases)",
             "reencode": "all (the original re-encodes every row after a request)",
+            **({"com": "the matrix file given; detection head D/2, D/4 as VNLA_OC builds it"} if com_matrix is not None else {}),
         },
     }
     return config, record
 
 
-def map_weights(state: dict[str, torch.Tensor], model: VNLAModel, path: Path) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+def weight_table(kind: str) -> tuple[tuple[str, str], ...]:
+    """The original -> toolkit tensor names of a checkpoint kind (``vnla`` or ``oc``)."""
+    return WEIGHT_TABLE + (OC_WEIGHT_TABLE if kind == "oc" else ())
+
+
+def map_weights(
+    state: dict[str, torch.Tensor], model: VNLAModel, path: Path, kind: str = "vnla"
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     """(toolkit state dict, unused original tensors); every missing, extra or mis-shaped tensor listed in one DataError."""
     target = model.state_dict()
+    table = weight_table(kind)
     problems = []
     out: dict[str, torch.Tensor] = {}
-    for original, toolkit in WEIGHT_TABLE:
+    for original, toolkit in table:
         if original not in state:
             problems.append(f"missing {original}")
             continue
@@ -212,7 +237,7 @@ def map_weights(state: dict[str, torch.Tensor], model: VNLAModel, path: Path) ->
             problems.append(f"{original} has shape {shape}, expected {want}")
             continue
         out[toolkit] = tensor.detach().clone().to(target[toolkit].dtype)
-    known = {o for o, _ in WEIGHT_TABLE} | set(UNUSED_WEIGHTS)
+    known = {o for o, _ in table} | set(UNUSED_WEIGHTS)
     problems.extend(f"unexpected {name}" for name in state if name not in known)
     if problems:
         raise DataError("model_state_dict does not match VNLA's model: " + "; ".join(problems), path=path, field="model_state_dict")
@@ -220,11 +245,11 @@ def map_weights(state: dict[str, torch.Tensor], model: VNLAModel, path: Path) ->
     return out, unused
 
 
-def map_optimizer(optim: dict[str, Any], state: dict[str, torch.Tensor], model: VNLAModel, path: Path) -> dict[str, Any]:
+def map_optimizer(optim: dict[str, Any], state: dict[str, torch.Tensor], model: VNLAModel, path: Path, kind: str = "vnla") -> dict[str, Any]:
     """The original Adam state re-indexed onto the toolkit's parameter order (unused layer's state dropped)."""
     names = list(state)  # the original's parameters in registration order = its optimizer indices
     toolkit_index = {name: i for i, (name, _) in enumerate(model.named_parameters())}
-    to_toolkit = dict(WEIGHT_TABLE)
+    to_toolkit = dict(weight_table(kind))
     groups = optim.get("param_groups")
     if not isinstance(groups, list) or len(groups) != 1 or not isinstance(optim.get("state"), dict):
         raise DataError("optim_state_dict is not a one-group Adam state", path=path, field="optim_state_dict")
@@ -270,12 +295,16 @@ def checkpoint_role(path: Path) -> str | None:
     return None
 
 
-def import_checkpoint(path: Path, out: Path, kind: str = "auto", root: DataRoot | None = None) -> dict[str, Any]:
+def import_checkpoint(
+    path: Path, out: Path, kind: str = "auto", root: DataRoot | None = None, com_matrix: Path | None = None
+) -> dict[str, Any]:
     """Import an original ``train.py`` checkpoint into run folder ``out``; returns its manifest.
 
     Writes ``config.json``, ``vocab.txt``, ``checkpoints/last.pt`` (and ``best_<split>.pt`` named
     after the source file) and ``manifest.json``, all or nothing. With ``root`` the vocabulary is
     checked against the data root's ``train_vocab.txt`` (the original's encoding reads it).
+    A VNLA_OC checkpoint needs ``com_matrix``, the co-occurrence matrix file it was trained with
+    (the original keeps the matrix outside the checkpoint).
     """
     path, out = Path(path), Path(out)
     if kind not in KINDS:
@@ -294,25 +323,23 @@ def import_checkpoint(path: Path, out: Path, kind: str = "auto", root: DataRoot 
             "seed-compatible multi-priority agent, which this toolkit does not have yet",
             path=path,
         )
-    if kind == "oc":
-        raise DataError(
-            "--kind oc: importing VNLA_OC checkpoints is not implemented: the name/shape table of the fork's COM "
-            "module and detection head, and a reference VNLA_OC checkpoint to verify it against, are missing",
-            path=path,
-        )
-    if found != "vnla":
-        raise DataError(f"the checkpoint looks like a {found} checkpoint, not a VNLA one", path=path, field="kind")
-    config, record = config_from_hparams(raw["hparams"], path)
+    if found != kind:
+        raise DataError(f"the checkpoint's tensors are those of a {found} checkpoint, not of --kind {kind}", path=path, field="kind")
+    if kind == "oc" and com_matrix is None:
+        raise DataError("a VNLA_OC checkpoint needs the co-occurrence matrix it was trained with (--com FILE, e.g. matrix.pt)", path=path, field="com")
+    if kind == "vnla" and com_matrix is not None:
+        raise DataError("--com is for VNLA_OC checkpoints; this is a VNLA one", path=path, field="com")
+    config, record = config_from_hparams(raw["hparams"], path, com_matrix if kind == "oc" else None)
     vocab_tokens = raw["vocab"]
     if not isinstance(vocab_tokens, list) or not all(isinstance(t, str) for t in vocab_tokens):
         raise DataError("vocab is not a list of words", path=path, field="vocab")
     vocab = Vocab(vocab_tokens)
     if root is not None:
         _check_vocab(vocab, root, config, path)
-    model = VNLAModel(config, len(vocab))
-    weights, unused = map_weights(state, model, path)
+    model = VNLAModel(config, len(vocab), build_com_module(config, root))
+    weights, unused = map_weights(state, model, path, kind)
     model.load_state_dict(weights)
-    optimizer = map_optimizer(raw["optim_state_dict"], state, model, path)
+    optimizer = map_optimizer(raw["optim_state_dict"], state, model, path, kind)
     torch.optim.Adam(model.parameters(), lr=config["lr"], weight_decay=config["weight_decay"]).load_state_dict(optimizer)
     iteration = raw["iter"]
     if not isinstance(iteration, int) or iteration < 0:
@@ -323,13 +350,14 @@ def import_checkpoint(path: Path, out: Path, kind: str = "auto", root: DataRoot 
         "imported_from": {"path": str(path), "sha256": sha, "kind": kind, "iteration": iteration, "data_idx": raw["data_idx"], "best_metrics": best},
         "hparams": {k: v if isinstance(v, (int, float, str, bool, type(None))) else repr(v) for k, v in vars(raw["hparams"]).items()},
         "hparam_mapping": record,
-        "weights": [{"original": o, "toolkit": t, "shape": list(weights[t].shape)} for o, t in WEIGHT_TABLE],
+        "weights": [{"original": o, "toolkit": t, "shape": list(weights[t].shape)} for o, t in weight_table(kind)],
         "unused_weights": {name: {"shape": list(t.shape), "why": "the original rollout discards the encoder's final state"} for name, t in unused.items()},
         "seed": config["seed"],
         "tool_version": __version__,
     }
     if root is not None:
         manifest["data"] = {"data_root": str(root.path)}
+    manifest.update(com_manifest(model))
     ckpt = {
         "model": weights,
         "optimizer": optimizer,
