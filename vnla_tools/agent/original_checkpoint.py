@@ -309,7 +309,7 @@ def import_checkpoint(
     path, out = Path(path), Path(out)
     if kind not in KINDS:
         raise DataError(f"unknown kind '{kind}' (expected {', '.join(KINDS)})", field="kind")
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DataError("output folder exists and is not empty", path=out)
     raw = _restricted_load(path)
     state = raw["model_state_dict"]
