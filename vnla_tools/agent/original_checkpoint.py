@@ -319,8 +319,8 @@ def import_checkpoint(
     kind = found if kind == "auto" else kind
     if kind == "mp":
         raise DataError(
-            "--kind mp: VNLA_MP checkpoints (7-class navigation head with <start>, LSTM ask head) need the "
-            "seed-compatible multi-priority agent, which this toolkit does not have yet",
+            "--kind mp: importing VNLA_MP checkpoints (7-class navigation head with <start>, LSTM ask head) onto the "
+            "seed-compatible multi-priority agent (mp_ask_head: lstm) is not implemented yet: its tensor table is missing",
             path=path,
         )
     if found != kind:
