@@ -12,8 +12,9 @@ import click
 
 import data_specs
 from vnla_tools import __version__
+from vnla_tools.dataroot import resolve_data_root
 from vnla_tools.errors import DataError, Interrupted
-from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot, resolve_data_root
+from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.outputs import os_error_message
 from vnla_tools.threads import apply_thread_policy, limit_torch, resolve_threads
 
@@ -334,7 +335,8 @@ def check_train_command(capture: Path, run_dir: Path, data: Path | None) -> None
               show_default=True,
               help="Report folder: new, empty, or written by an earlier `vnla report` (its report.json).")
 @click.option("--data", "data", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Data root for the episode maps of runs whose config names none.")
+              help="Data root for the episode maps (default: the run's recorded root, $VNLA_DATA_DIR, "
+                   "$PT_DATA_DIR, ./data).")
 @click.option("--radius", type=float, default=None, help="Success radius in metres (default: as evaluated, else 2.0).")
 @click.option("--comparison", type=click.Choice(["<=", "<"]), default=None,
               help="Success test d <= r (VNLA) or d < r (R2R) (default: as evaluated, else <=).")
@@ -396,7 +398,7 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
     from vnla_tools.agent.trainer import train
 
     config = load_config(config_name, {"n_iters": iters, "seed": seed})
-    run_dir = out or Path("runs") / config["name"]
+    run_dir = out or Path("runs") / config.name
     summary = train(config, root_of(data, features_cache, features_dtype), run_dir, device=device, resume=resume,
                     force=force, n_iters=iters, accel=AccelOptions(precision=precision, compile=compile_model),
                     tasks_dir=tasks_dir)
@@ -508,7 +510,7 @@ def score_command(results: Path, tasks_file: Path, data: Path | None, out: Path,
 def demo_command(out: Path, quick: bool, seed: int, workers: int) -> None:
     """The whole pipeline on a fresh default-style world: make-world, gen-tasks, build-com (all variants),
     gen-mp (all types), train (baseline, COM, explicit and implicit multi-priority), evaluate, report."""
-    from vnla_tools.report.demo import run_demo
+    from vnla_tools.pipeline import run_demo
 
     result = run_demo(out, quick=quick, seed=seed, echo=lambda line: click.echo(line, err=True), workers=workers)
     click.echo(f"demo: {len(result.stage_seconds)} stages in {result.wall_s / 60:.1f} min "

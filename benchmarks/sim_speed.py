@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from vnla_tools.io.connectivity import NavGraph, load_graphs
-from vnla_tools.io.dataroot import resolve_data_root
+from vnla_tools.dataroot import resolve_data_root
 from vnla_tools.nav.sim import CANDIDATE_COS, BatchSimulator
 from vnla_tools.nav.teacher import teacher_trajectories_batch, teacher_trajectory
 

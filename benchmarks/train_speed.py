@@ -35,7 +35,7 @@ from vnla_tools.agent.accel import PRECISIONS, AccelOptions
 from vnla_tools.agent.config import load_config
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.trainer import Trainer
-from vnla_tools.io.dataroot import resolve_data_root
+from vnla_tools.dataroot import resolve_data_root
 from vnla_tools.threads import apply_thread_policy, limit_torch
 
 FULL_RUN = 100_000
@@ -130,7 +130,7 @@ def main() -> None:
     per_iter = total / args.iters
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
     store = type(getattr(trainer.features, "store", trainer.features)).__name__
-    print(f"config {config['name']} (hidden {config['hidden_size']}, features {config['img_feature_size']}), batch "
+    print(f"config {config.name} (hidden {config.model.hidden_size}, features {config.model.img_feature_size}), batch "
           f"{args.batch}, {args.iters} iterations, device {name}, precision {args.precision}, compile {args.compile}, "
           f"threads {args.threads}")
     print(f"features: {type(trainer.features).__name__} over {store} ({args.features_dtype}); set-up {setup:.1f} s, "

@@ -11,7 +11,8 @@ import torch
 
 from agent_world import TINY_CONFIG, make_tiny_root
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
-from vnla_tools.agent.com_module import ComModule, com_settings, detection_scores, held_out_views
+from vnla_tools.agent.com_module import ComModule, detection_scores, held_out_views
+from vnla_tools.agent.config import com_settings
 from vnla_tools.agent.config import load_config
 from vnla_tools.agent.evaluator import evaluate, run_config
 from vnla_tools.agent.trainer import train
@@ -51,7 +52,7 @@ def test_matrix_is_a_fixed_buffer_equal_to_build_com_output(root, tmp_path, vari
     assert not any(p.data_ptr() == module.matrix.data_ptr() for p in model.parameters())
     assert not any("matrix" in name for name in model.state_dict())  # non-persistent: rebuilt from the file
     # the decoder LSTM input grows by N: [nav emb, ask emb, feature, Output B]
-    base = config["nav_embed_size"] + config["ask_embed_size"] + config["img_feature_size"]
+    base = config.model.nav_embed_size + config.model.ask_embed_size + config.model.img_feature_size
     assert model.lstm.input_size == base + size
 
 
@@ -64,7 +65,7 @@ def test_output_b_is_output_a_times_matrix(root, tmp_path):
 
 
 def test_training_changes_weights_but_never_the_matrix(root, tmp_path):
-    config = dict(com_config(tmp_path), n_iters=2)
+    config = com_config(tmp_path).replace(n_iters=2)
     run = tmp_path / "run"
     train(config, root, run, progress=False)
     state = load_checkpoint(run / "checkpoints" / "last.pt")
@@ -75,7 +76,7 @@ def test_training_changes_weights_but_never_the_matrix(root, tmp_path):
     model = build_model(run_config(run), 20, 1, torch.device("cpu"), root)
     written, _ = load_com(root.com_dir / "com_pmi")
     assert torch.equal(model.extra_module.matrix, written)
-    first = build_model(config, 20, config["seed"], torch.device("cpu"), root).extra_module.detector[0].weight
+    first = build_model(config, 20, config.training.seed, torch.device("cpu"), root).extra_module.detector[0].weight
     trained = state["model"]["extra_module.detector.0.weight"]
     assert not torch.equal(first, trained)  # the detection head is trained
     metrics, out = evaluate(root, run_config(run), split="test_unseen", seeds=[123], run_dir=run, progress=False)

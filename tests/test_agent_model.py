@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
 from vnla_tools.agent.checkpoint import build_model
-from vnla_tools.agent.config import load_config
+from vnla_tools.agent.config import AgentConfig, load_config
 from vnla_tools.agent.vocab import Vocab, build_vocab
 from vnla_tools.errors import DataError
 
@@ -117,11 +119,11 @@ def test_vocab_encoding_reverses_and_pads():
 
 def test_config_chain_overrides_and_errors(tmp_path):
     cpu = load_config("cpu_default")
-    assert cpu["name"] == "cpu_default" and cpu["advisor"] == "verbal_hard" and cpu["hidden_size"] == 256
+    assert cpu.name == "cpu_default" and cpu.episode.advisor == "verbal_hard" and cpu.model.hidden_size == 256
     hard = load_config("verbal_hard", {"n_iters": 7, "seed": None})
-    assert hard["n_iters"] == 7 and hard["seed"] == 1 and hard["max_ask_budget"] == 20
-    assert load_config("verbal_easy")["advisor"] == "verbal_easy"
-    assert load_config("noroom")["task_kind"] == "noroom" and load_config("noroom")["log_every"] == 800
+    assert hard.training.n_iters == 7 and hard.training.seed == 1 and hard.episode.max_ask_budget == 20
+    assert load_config("verbal_easy").episode.advisor == "verbal_easy"
+    assert load_config("noroom").data.task_kind == "noroom" and load_config("noroom").training.log_every == 800
     bad = tmp_path / "bad.json"
     bad.write_text('{"base": "verbal_hard", "hiden_size": 3}')
     with pytest.raises(DataError, match="hiden_size"):
@@ -134,6 +136,21 @@ def test_config_chain_overrides_and_errors(tmp_path):
         load_config(bad)
     with pytest.raises(DataError, match="unknown config"):
         load_config("no_such_config")
+    with pytest.raises(DataError, match="hiden_size"):
+        load_config("cpu_default", {"hiden_size": 3})
+
+
+def test_config_is_typed_frozen_and_round_trips_to_the_flat_file_form():
+    com = load_config("cpu_com")
+    flat = com.to_dict()
+    assert list(flat)[-1] == "name" and list(flat)[:2] == ["task_kind", "no_room"]
+    assert flat["nav_classes"] == [0, 1, 2, 3, 4, 5] and isinstance(com.model.nav_classes, tuple)
+    assert flat["com"] == {"variant": "com", "norm": "pmi", "hidden_sizes": [256, 128]}
+    assert com.com.settings is not None and com.com.settings.hidden_sizes == (256, 128)
+    assert AgentConfig.from_dict(flat) == com
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        com.training.seed = 2  # type: ignore[misc]
+    assert com.replace(n_iters=3).training.n_iters == 3 and com.training.n_iters == 1500
 
 
 def test_lstm_ask_head_starts_from_the_decoder_state():

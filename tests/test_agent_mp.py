@@ -49,7 +49,7 @@ def teacher_run(root, tmp_path, folder, **extra):
 @pytest.mark.parametrize("folder, task_type, n_sub", [("explicit", "explicit", 2), ("implicit", "implicit", 2), ("explicit_3", "explicit", 3)])
 def test_teacher_completes_every_subtask_through_the_evaluator(root, tmp_path, folder, task_type, n_sub):
     metrics, episodes = teacher_run(root, tmp_path, folder)
-    assert metrics["num"] == len(load_tasks(mp_task_file(root, {"mp_tasks": folder}, "test_seen"))) > 0
+    assert metrics["num"] == len(load_tasks(mp_task_file(root, folder, "test_seen"))) > 0
     assert metrics["task_type"] == task_type
     assert metrics["task_success_rate"] == metrics["both_succeed_rate"] == 1.0
     assert metrics["first_success_rate"] == metrics["second_success_rate"] == 1.0
@@ -66,7 +66,7 @@ def test_teacher_completes_every_subtask_through_the_evaluator(root, tmp_path, f
 def test_teacher_trajectories_match_the_generator(root, tmp_path):
     """The teacher's executed actions equal the generator's trajectories in length (both stops counted)."""
     _, episodes = teacher_run(root, tmp_path, "explicit")
-    items = {str(t.instr_id): t for t in load_tasks(mp_task_file(root, {"mp_tasks": "explicit"}, "test_seen"))}
+    items = {str(t.instr_id): t for t in load_tasks(mp_task_file(root, "explicit", "test_seen"))}
     single = [r for r in episodes.itertuples() if len(items[r.task_id].traj_lengths) == 1]
     assert single
     for row in single:
@@ -103,7 +103,7 @@ def test_random_walk_runs_on_mp_tasks(root, tmp_path):
 
 
 def test_n_subtask_items_become_ordered_goal_sets(root):
-    path = mp_task_file(root, {"mp_tasks": "explicit_3"}, "train")
+    path = mp_task_file(root, "explicit_3", "train")
     items = json.loads(path.read_text())
     tasks = load_tasks(path)
     assert len(tasks) == len(items) > 0
@@ -117,9 +117,9 @@ def test_n_subtask_items_become_ordered_goal_sets(root):
 
 
 def test_task_files_vocabulary_and_config_checks(root, tmp_path):
-    assert mp_task_file(root, {"mp_tasks": "implicit"}, "val_seen") == root.path / "mp" / "implicit" / "asknav_val_seen.json"
-    assert mp_task_file(root, {"mp_tasks": "noroom"}, "test_seen") == root.path / "mp" / "noroom" / "noroom_test_seen.json"
-    assert mp_task_file(root, {"mp_tasks": "noroom"}, "train") == root.path / "mp" / "explicit" / "asknav_train.json"
+    assert mp_task_file(root, "implicit", "val_seen") == root.path / "mp" / "implicit" / "asknav_val_seen.json"
+    assert mp_task_file(root, "noroom", "test_seen") == root.path / "mp" / "noroom" / "noroom_test_seen.json"
+    assert mp_task_file(root, "noroom", "train") == root.path / "mp" / "explicit" / "asknav_train.json"
     assert file_task_kind("x/noroom_test_seen.json", "asknav") == "noroom"
     assert file_task_kind("x/asknav_test_seen.json", "asknav") == "asknav"
     vocab = AgentData(root, mp_config(tmp_path, "explicit")).build_vocab()
@@ -151,7 +151,7 @@ def test_mp_agent_trains_with_first_goal_class_and_selects_on_task_success(root,
     from vnla_tools.agent.checkpoint import load_checkpoint
     from vnla_tools.agent.trainer import train
 
-    config = dict(mp_config(tmp_path, "explicit"), n_iters=2)
+    config = mp_config(tmp_path, "explicit").replace(n_iters=2)
     run = tmp_path / "run"
     train(config, root, run, progress=False)
     state = load_checkpoint(run / "checkpoints" / "last.pt")
@@ -167,8 +167,8 @@ def test_mp_agent_trains_with_first_goal_class_and_selects_on_task_success(root,
 def test_teacher_completes_every_task_under_the_seed_configs(root, tmp_path, name, task_type):
     sizes = {k: v for k, v in TINY_CONFIG.items() if k != "base"}
     config = load_config(name, sizes)
-    assert (config["first_goal"], config["mp_ask_head"], config["mp_lookahead"]) == ("compat", "lstm", "compat")
-    assert config["ask_loss_on_probabilities"] is True and config["max_episode_length"] == 60
+    assert (config.episode.first_goal, config.model.mp_ask_head, config.episode.mp_lookahead) == ("compat", "lstm", "compat")
+    assert config.model.ask_loss_on_probabilities is True and config.episode.max_episode_length == 60
     for ask in ("none", "teacher"):
         out = tmp_path / f"{name}_{ask}"
         metrics, _ = evaluate(root, config, split="test_seen", seeds=[123], policy="teacher", ask_policy=ask,

@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
@@ -167,9 +166,9 @@ def test_ddp_two_processes_match_one_process_with_the_same_global_batch(tiny, tm
     from vnla_tools.agent.trainer import Trainer
 
     data = AgentData(root, config)
-    data.load_scans(["train", *config["val_splits"]])
+    data.load_scans(["train", *config.training.val_splits])
     fresh = Trainer(config, data, data.build_vocab(), torch.device("cpu"))
-    for split in config["val_splits"]:
+    for split in config.training.val_splits:
         start = fresh.validate(split)["loss"]
         a, b = float(one[f"{split}_loss"]), float(two[f"{split}_loss"])
         # measured: 0.01 % apart, while another training seed moves the loss by 4-5 %

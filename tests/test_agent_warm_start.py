@@ -19,7 +19,7 @@ SIZES = dict(img_feature_size=8, word_embed_size=6, hidden_size=10, ask_hidden_s
 def _source(tmp_path: Path, tokens: list[str]) -> tuple[Path, dict, dict]:
     config = load_config("verbal_hard", SIZES)
     model = build_model(config, len(tokens), 1, torch.device("cpu"))
-    state = {"model": model.state_dict(), "config": config, "vocab": tokens, "iteration": 7}
+    state = {"model": model.state_dict(), "config": config.to_dict(), "vocab": tokens, "iteration": 7}
     path = tmp_path / "run" / "checkpoints" / "last.pt"
     save_checkpoint(state, path)
     return tmp_path / "run", config, state["model"]

@@ -75,7 +75,7 @@ def test_every_table_row_names_shipped_configs_and_the_docs_cover_every_table():
 @pytest.mark.parametrize("name, tables, eval_tasks", table_runs())
 def test_config_trains_and_evaluates(root, tmp_path, name, tables, eval_tasks):
     config = load_config(name, TINY)
-    if config["mp_tasks"] == "implicit":  # the tiny world's one unseen validation house yields no implicit task
+    if config.mp.tasks == "implicit":  # the tiny world's one unseen validation house yields no implicit task
         config = load_config(name, dict(TINY, val_splits=["val_seen"]))
     run = tmp_path / name
     summary = train(config, root, run, progress=False)

@@ -16,7 +16,7 @@ from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import RealFeatureStore, SyntheticFeatureStore, open_feature_store
 from vnla_tools.io.house import read_house
 from vnla_tools.io.labels import object_table
-from vnla_tools.world.features import TAN_HALF_HFOV, TAN_HALF_VFOV, VIEW_RANGE_M, view_axes
+from vnla_tools.camera import TAN_HALF_HFOV, TAN_HALF_VFOV, VIEW_RANGE_M, view_axes
 
 
 def _batch(root: DataRoot, size: int, seed: int = 0):

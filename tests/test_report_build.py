@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,8 +32,9 @@ def built(tmp_path_factory):
     runs = base / "runs"
     write_run(runs, "baseline", graph, rooms, "asknav", data, n=8, skill=0.6)
     write_run(runs, "with_com", graph, rooms, "asknav", data, n=8, skill=0.7,
-              config_extra={"com": {"path": "com/tiny"}, "label": "With COM"})
-    write_run(runs, "with_ro", graph, rooms, "asknav", data, n=3, seeds=(1,), config_extra={"com": "ro"})
+              config_extra={"com": {"path": "com/tiny"}, "label": "With COM"}, com_file=data / "com" / "tiny.pt")
+    write_run(runs, "with_ro", graph, rooms, "asknav", data, n=3, seeds=(1,), config_extra={"com": "ro"},
+              com_file=data / "com" / "ro_pmi.pt")
     (runs / "with_com" / "metrics.csv").write_text("iteration,val_seen_success,val_unseen_success\n10,0.1,0.05\n20,0.2,0.1\n")
     write_run(runs, "explicit", graph, rooms, "explicit", data, n=8)
     write_run(runs, "implicit", graph, rooms, "implicit", data, n=8)
@@ -59,7 +59,7 @@ def test_report_writes_every_part(built) -> None:
     assert (out / "figures" / "with_com_training.png").is_file()
     assert not (out / "figures" / "baseline_training.png").exists()
     assert not (out / "figures" / "baseline_com.png").exists()
-    assert not (out / "figures" / "with_ro_com.png").exists()  # its matrix <data>/com/ro_pmi was never built
+    assert not (out / "figures" / "with_ro_com.png").exists()  # its manifest's matrix was never built
     assert any("with_ro" in n and "COM" in n for n in result.notes)
     for png in out.rglob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

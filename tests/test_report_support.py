@@ -97,11 +97,15 @@ def random_rows(graph: NavGraph, rooms: dict[str, str], task_type: str, split: s
 
 
 def write_run(runs: Path, name: str, graph: NavGraph, rooms: dict[str, str], task_type: str, data_root: Path,
-              seeds=(1, 2), n: int = 12, skill: float = 0.8, config_extra: dict | None = None) -> Path:
+              seeds=(1, 2), n: int = 12, skill: float = 0.8, config_extra: dict | None = None,
+              com_file: Path | None = None) -> Path:
+    """A run folder as ``vnla train`` + ``vnla evaluate`` leave it; ``com_file``: the COM matrix its manifest names."""
     run = runs / name
     run.mkdir(parents=True)
     config = {"task_kind": task_type, "data_root": str(data_root), **(config_extra or {})}
     (run / "config.json").write_text(json.dumps(config))
+    if com_file is not None:
+        (run / "manifest.json").write_text(json.dumps({"com_matrix": {"file": str(com_file)}}))
     for split in ("test_seen", "test_unseen"):
         rows = [r for s in seeds for r in random_rows(graph, rooms, task_type, split, s, n, skill)]
         folder = run / "eval" / split

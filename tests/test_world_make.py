@@ -192,7 +192,7 @@ def test_graph_shape_close_to_matterport_even_for_a_small_world() -> None:
 
 
 def test_resolve_data_root_falls_back_to_default_world(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from vnla_tools.io.dataroot import resolve_data_root
+    from vnla_tools.dataroot import resolve_data_root
     from vnla_tools.world import default
 
     monkeypatch.setattr(default, "DEFAULT_HOUSES", 2)

@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import data_specs
 from vnla_tools.errors import DataError
@@ -32,6 +32,9 @@ from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.atomic import write_bytes, write_text
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.report.tables import MP_ROWS, ORIGINAL_COLUMNS, format_value, split_title
+
+if TYPE_CHECKING:
+    from vnla_tools.agent.config import AgentConfig
 
 EXPERIMENTS_FILE = Path(data_specs.__file__).parent / "experiments.json"
 EVAL_SPLITS = ("test_seen", "test_unseen")
@@ -195,25 +198,25 @@ class _Chain:
 
     # --- agents ---------------------------------------------------------------------------------
 
-    def config(self, name: str) -> dict[str, Any]:
+    def config(self, name: str) -> AgentConfig:
         from vnla_tools.agent.config import load_config
 
         size = self.size
         base = load_config(name)
-        iters = size.mp_train_iters if base.get("mp_tasks") else size.train_iters
+        iters = size.mp_train_iters if base.mp.tasks else size.train_iters
         if iters is None:
             return base
         every = max(1, iters // 2)
         return load_config(name, {"n_iters": iters, "batch_size": size.batch_size, "log_every": every,
                                   "save_every": every, "val_max_tasks": size.val_max_tasks})
 
-    def train(self, config: dict[str, Any], run_dir: Path) -> Any:
+    def train(self, config: AgentConfig, run_dir: Path) -> Any:
         """Train ``config`` into ``run_dir``, continuing a run already there (up to its ``n_iters``)."""
         from vnla_tools.agent.trainer import train
 
         resume = (run_dir / "checkpoints" / "last.pt").is_file()
         return train(config, self.root, run_dir, device=self.device, progress=False, resume=resume,
-                     n_iters=config["n_iters"])
+                     n_iters=config.training.n_iters)
 
     def agent_stages(self) -> list[tuple[str, Callable[[], Any]]]:
         from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
@@ -229,7 +232,7 @@ class _Chain:
             run_dir = self.runs / name
             if name not in trained:
                 trained.add(name)
-                stages.append((f"train {row.label} ({name}, {config['n_iters']} iterations, batch {config['batch_size']})",
+                stages.append((f"train {row.label} ({name}, {config.training.n_iters} iterations, batch {config.training.batch_size})",
                                partial(self.train, config, run_dir)))
             for split in EVAL_SPLITS:
                 tasks = self.root.path / row.eval_tasks.format(split=split) if row.eval_tasks else None

@@ -10,15 +10,17 @@ from typing import Any
 import torch
 
 from vnla_tools.agent.com_module import build_com_module
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.model import VNLAModel, init_parameters
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_output
 from vnla_tools.io.dataroot import DataRoot
 
 
-def build_model(config: dict[str, Any], vocab_size: int, seed: int, device: torch.device, root: DataRoot | None = None) -> VNLAModel:
+def build_model(config: AgentConfig, vocab_size: int, seed: int, device: torch.device, root: DataRoot | None = None) -> VNLAModel:
     """The model with weights drawn from a generator seeded by ``seed``; ``root`` supplies the COM matrix (com_module)."""
-    model = VNLAModel(config, vocab_size, build_com_module(config, root))
+    com = build_com_module(config.com.settings, config.model.img_feature_size, config.model.dropout_ratio, root)
+    model = VNLAModel(config, vocab_size, com)
     init_parameters(model, torch.Generator().manual_seed(seed))
     return model.to(device)
 

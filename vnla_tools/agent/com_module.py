@@ -24,7 +24,6 @@ prefix or ``.pt`` file, or a dict with keys of :data:`COM_DEFAULTS`.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -33,6 +32,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from vnla_tools.agent.config import ComSettings
 from vnla_tools.agent.model import SeededDropout
 from vnla_tools.com import load_com
 from vnla_tools.errors import DataError
@@ -40,70 +40,6 @@ from vnla_tools.agent.view_labels import HouseViewLabels
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import SyntheticFeatureStore
 from vnla_tools.io.labels import accepted_objects
-
-COM_VARIANTS = ("com", "ro", "ws")
-COM_NORMS = ("pmi", "row")
-COM_DEFAULTS: dict[str, Any] = {
-    "variant": "com",  # com | ro | ws: which build-com output (<root>/com/<variant>_<norm>)
-    "norm": "pmi",  # pmi | row
-    "path": None,  # explicit COM prefix or .pt file (absolute, or relative to the data root)
-    "hidden_sizes": [1024, 512],  # the detection head's two hidden layers
-    "detection_loss": 0.0,  # coefficient of the BCE supervision of Output A (0 = off, the dissertation)
-    "pos_weight": 1.0,  # BCE weight of "in view" entries (1 = plain BCE; ~40 balances the embedded world's 2.3 %)
-}
-
-
-@dataclass(frozen=True)
-class ComSettings:
-    """Resolved ``com`` config value."""
-
-    variant: str
-    norm: str
-    path: str | None
-    hidden_sizes: tuple[int, ...]
-    detection_loss: float
-    pos_weight: float = 1.0
-
-    def source(self, root: DataRoot | None) -> Path:
-        """The COM prefix or ``.pt`` file this setting names, on ``root``."""
-        if self.path is not None:
-            given = Path(self.path)
-            if given.is_absolute() or root is None:
-                return given
-            return root.path / given
-        if root is None:
-            raise DataError("the COM module needs a data root to find its matrix", field="com")
-        return root.com_dir / f"{self.variant}_{self.norm}"
-
-
-def com_settings(value: Any) -> ComSettings | None:
-    """Parse the ``com`` config value (None = module off); bad values are a :class:`DataError`."""
-    if value is None or value is False:
-        return None
-    if isinstance(value, str):
-        value = {"variant": value} if value in COM_VARIANTS else {"path": value}
-    if not isinstance(value, dict):
-        raise DataError("com must be null, a variant name, a path or an object", field="com")
-    unknown = sorted(set(value) - set(COM_DEFAULTS))
-    if unknown:
-        raise DataError(f"unknown com key '{unknown[0]}' (expected {', '.join(COM_DEFAULTS)})", field=f"com.{unknown[0]}")
-    merged = {**COM_DEFAULTS, **value}
-    if merged["variant"] not in COM_VARIANTS:
-        raise DataError(f"com.variant '{merged['variant']}' is not one of {', '.join(COM_VARIANTS)}", field="com.variant")
-    if merged["norm"] not in COM_NORMS:
-        raise DataError(f"com.norm '{merged['norm']}' is not one of {', '.join(COM_NORMS)}", field="com.norm")
-    hidden = merged["hidden_sizes"]
-    if not (isinstance(hidden, list) and len(hidden) == 2 and all(isinstance(h, int) and h > 0 for h in hidden)):
-        raise DataError("com.hidden_sizes must be two positive integers", field="com.hidden_sizes")
-    coef = merged["detection_loss"]
-    coef = 1.0 if coef is True else 0.0 if coef is False else coef
-    if not isinstance(coef, (int, float)) or coef < 0:
-        raise DataError("com.detection_loss must be a coefficient >= 0 (or true/false)", field="com.detection_loss")
-    pos_weight = merged["pos_weight"]
-    if not isinstance(pos_weight, (int, float)) or isinstance(pos_weight, bool) or pos_weight <= 0:
-        raise DataError("com.pos_weight must be a number > 0", field="com.pos_weight")
-    return ComSettings(merged["variant"], merged["norm"], merged["path"], tuple(hidden), float(coef), float(pos_weight))
-
 
 def _file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
@@ -192,9 +128,10 @@ def label_source(store: Any, graphs: dict) -> Any:
     return HouseViewLabels(root, graphs)
 
 
-def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule | None:
-    """The COM module of ``config`` (None when ``com`` is off), its matrix read from ``root``."""
-    settings = com_settings(config.get("com"))
+def build_com_module(
+    settings: ComSettings | None, img_feature_size: int, dropout_ratio: float, root: DataRoot | None
+) -> ComModule | None:
+    """The COM module of a config's ``com`` settings (None when off), its matrix read from ``root``."""
     if settings is None:
         return None
     source = settings.source(root)
@@ -206,11 +143,11 @@ def build_com_module(config: dict[str, Any], root: DataRoot | None) -> ComModule
         raise DataError(f"the config's COM matrix is missing; build it first with {hint}", path=pt, field="com")
     matrix, labels = load_com(source)
     return ComModule(
-        config["img_feature_size"],
+        img_feature_size,
         matrix,
         labels,
         settings.hidden_sizes,
-        config["dropout_ratio"],
+        dropout_ratio,
         settings.detection_loss,
         _file_sha256(_pt_file(source)),
         str(_pt_file(source)),

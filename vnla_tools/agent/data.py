@@ -10,9 +10,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.multipriority import MP_TOKENS, file_task_kind, mix_training_tasks, mp_task_file
 from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, tasks_from_items, train_time_budget
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
+from vnla_tools.camera import NUM_VIEWS
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.io.dataroot import DataRoot
@@ -59,11 +61,11 @@ class DenseFeatures:
 class AgentData:
     """Lazy access to one data root for a config (task kind, feature size, episode length)."""
 
-    def __init__(self, root: DataRoot, config: dict[str, Any], task_files: dict[str, Path] | None = None,
+    def __init__(self, root: DataRoot, config: AgentConfig, task_files: dict[str, Path] | None = None,
                  tasks_dir: Path | None = None) -> None:
         self.root = root
         self.config = config
-        self.kind = config["task_kind"]
+        self.kind = config.data.task_kind
         self.task_files = dict(task_files or {})
         self.tasks_dir = None if tasks_dir is None else Path(tasks_dir)
         self._tasks: dict[str, list[AgentTask]] = {}
@@ -75,14 +77,14 @@ class AgentData:
     def task_file(self, split: str) -> Path:
         if split in self.task_files:
             return self.task_files[split]
-        if self.config.get("mp_tasks"):
-            return mp_task_file(self.root, self.config, split, self.tasks_dir)
+        if self.config.mp.tasks:
+            return mp_task_file(self.root, self.config.mp.tasks, split, self.tasks_dir)
         path = self.root.task_file(self.kind, split)
         return resolve_task_file(path if self.tasks_dir is None else self.tasks_dir / path.name)
 
     def mixes_original(self, split: str) -> bool:
         """Whether ``split`` mixes original training episodes into the multi-priority ones (``mix_original``)."""
-        return split == "train" and bool(self.config.get("mix_original")) and split not in self.task_files
+        return split == "train" and bool(self.config.mp.mix_original) and split not in self.task_files
 
     def tasks(self, split: str) -> list[AgentTask]:
         """The split's episodes; every scan and viewpoint of the file is checked against the graphs."""
@@ -91,8 +93,8 @@ class AgentData:
             tasks = self._read(path, file_task_kind(path, self.kind))
             if self.mixes_original(split):
                 original = self._read(resolve_task_file(self.root.task_file(self.kind, split)), self.kind)
-                tasks = mix_training_tasks(tasks, original, float(self.config["mix_original"]),
-                                           int(self.config["mix_total"]), int(self.config["seed"]))
+                tasks = mix_training_tasks(tasks, original, float(self.config.mp.mix_original),
+                                           int(self.config.mp.mix_total), int(self.config.training.seed))
             self._tasks[split] = tasks
         return self._tasks[split]
 
@@ -117,7 +119,7 @@ class AgentData:
             if self.mixes_original(s):
                 original = self.root.task_file(self.kind, s)
                 files[s]["mixed_with"] = {"path": str(original), "sha256": file_sha256(original),
-                                          "mix_original": self.config["mix_original"], "episodes": len(self.tasks(s))}
+                                          "mix_original": self.config.mp.mix_original, "episodes": len(self.tasks(s))}
         out: dict[str, Any] = {"data_root": str(self.root.path), "task_files": files}
         if self.root.features_dtype != "float32":
             out["features_dtype"] = self.root.features_dtype
@@ -152,9 +154,9 @@ class AgentData:
     @cached_property
     def features(self) -> Any:
         """The feature store; a dense in-memory table of every loaded view when it fits in ``DENSE_LIMIT`` bytes."""
-        store = open_feature_store(self.root, dim=self.config["img_feature_size"])
-        if store.dim != self.config["img_feature_size"]:
-            raise DataError(f"feature store has dim {store.dim}, config img_feature_size {self.config['img_feature_size']}")
+        store = open_feature_store(self.root, dim=self.config.model.img_feature_size)
+        if store.dim != self.config.model.img_feature_size:
+            raise DataError(f"feature store has dim {store.dim}, config img_feature_size {self.config.model.img_feature_size}")
         if self._tables is not None and len(self._tables.local_ix) * NUM_VIEWS * store.dim * 4 <= DENSE_LIMIT:
             return DenseFeatures(store, self._tables)
         return store
@@ -165,19 +167,19 @@ class AgentData:
         if path.exists():
             base = read_vocab(path)
         else:
-            base = build_vocab((t.instruction for t in self.tasks("train")), self.config["min_word_count"])
-        if self.config.get("mp_tasks"):
+            base = build_vocab((t.instruction for t in self.tasks("train")), self.config.data.min_word_count)
+        if self.config.mp.tasks:
             base = base.merged(MP_TOKENS)
-        return base.merged(subgoal_vocab(self.config["advisor"]).tokens[3:])
+        return base.merged(subgoal_vocab(self.config.episode.advisor).tokens[3:])
 
     @cached_property
     def eval_budget_table(self) -> dict[tuple[str, ...], float]:
-        return eval_time_budget_table(self.tasks("train"), self.config["max_episode_length"])
+        return eval_time_budget_table(self.tasks("train"), self.config.episode.max_episode_length)
 
     def time_budgets(self, tasks: Sequence[AgentTask], rule: str) -> list[int]:
         """Per-task time budgets by ``rule``: ``train`` (the item's trajectories), ``eval`` (train-split
         table, oracles.md §5) or ``max`` (max_episode_length, e.g. to check the teacher reaches every goal)."""
-        max_len = self.config["max_episode_length"]
+        max_len = self.config.episode.max_episode_length
         if rule == "eval":
             return [eval_time_budget(t, self.eval_budget_table, max_len) for t in tasks]
         if rule == "train":

@@ -19,13 +19,14 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.advisor import lookahead, sim_to_agent
 from vnla_tools.agent.ask_teacher import AskThresholds, ask_teacher
 from vnla_tools.agent.tasks import AgentTask, help_budgets
 from vnla_tools.agent.verbalize import verbalize
 from vnla_tools.nav.actions import END, FIRST_GOAL, IGNORE, agent_to_sim
 from vnla_tools.nav.sim import BatchSimulator
-from vnla_tools.nav.teacher import nearest_goals, next_actions
+from vnla_tools.nav.teacher import next_actions
 
 @dataclass
 class EnvSettings:
@@ -44,20 +45,20 @@ class EnvSettings:
     thresholds: AskThresholds = field(default_factory=AskThresholds)
 
     @classmethod
-    def from_config(cls, config: dict[str, Any]) -> "EnvSettings":
-        compat = config["verbal_hard_repeats"] == "drop" if config["advisor"] == "verbal_hard" else config["verbal_easy_empty"] == "keep"
+    def from_config(cls, config: AgentConfig) -> "EnvSettings":
+        compat = config.episode.verbal_hard_repeats == "drop" if config.episode.advisor == "verbal_hard" else config.episode.verbal_easy_empty == "keep"
         return cls(
-            max_episode_length=config["max_episode_length"],
-            query_ratio=config["query_ratio"],
-            n_subgoal_steps=config["n_subgoal_steps"],
-            max_ask_budget=config["max_ask_budget"],
-            advisor=config["advisor"],
+            max_episode_length=config.episode.max_episode_length,
+            query_ratio=config.episode.query_ratio,
+            n_subgoal_steps=config.episode.n_subgoal_steps,
+            max_ask_budget=config.episode.max_ask_budget,
+            advisor=config.episode.advisor,
             compat_phrases=compat,
-            ended_agents=config["ended_agents"],
-            first_goal=config["first_goal"],
-            mp_lookahead=config["mp_lookahead"],
-            ask_rules=config["ask_rules"],
-            thresholds=AskThresholds(config["deviate_threshold"], config["uncertain_threshold"], config["unmoved_threshold"]),
+            ended_agents=config.episode.ended_agents,
+            first_goal=config.episode.first_goal,
+            mp_lookahead=config.episode.mp_lookahead,
+            ask_rules=config.asking.ask_rules,
+            thresholds=AskThresholds(config.asking.deviate_threshold, config.asking.uncertain_threshold, config.asking.unmoved_threshold),
         )
 
 

@@ -7,7 +7,6 @@ top-up episodes are rolled out but not recorded.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -18,7 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from vnla_tools.agent.config import DEFAULT_CONFIG, DEFAULTS, config_names, load_config, validate_config
+from vnla_tools.agent.config import DEFAULT_CONFIG, DEFAULTS, AgentConfig, config_names, load_config, validate_config
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.data import AgentData
@@ -29,6 +28,7 @@ from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
 from vnla_tools.errors import DataError
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.atomic import atomic_output, write_json
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.outputs import check_output_dir
@@ -111,7 +111,7 @@ def episode_row(
         "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
         "short_path_length": int(task.extra.get("short_path_length", -1)),
         "long_path_length": int(task.extra.get("long_path_length", -1)),
-        "subtask_completion": ordered_completion(goal_dists, data.config["success_radius"]),
+        "subtask_completion": ordered_completion(goal_dists, data.config.episode.success_radius),
     }
 
 
@@ -165,7 +165,7 @@ def rollout_split(
         with torch.no_grad():
             result = rollout(batch, mode, gen, walk_rng)
         if result.loss is not None:
-            losses.append(float(result.loss) / data.config["max_episode_length"])
+            losses.append(float(result.loss) / data.config.episode.max_episode_length)
         rows.extend(episode_records(data, batch, recorded, split, seed, policy_name))
         if progress is not None:
             progress(recorded)
@@ -214,7 +214,7 @@ def checkpoint_for(run_dir: Path, split: str, name: str | None = None) -> Path:
 
 def evaluate(
     root: DataRoot,
-    config: dict[str, Any],
+    config: AgentConfig,
     split: str = "test_seen",
     seeds: Sequence[int] = DEFAULT_SEEDS[:5],
     policy: str = "model",
@@ -249,14 +249,14 @@ def evaluate(
         ckpt_path = checkpoint_for(run_dir, split, checkpoint)
         state = load_checkpoint(ckpt_path, dev)
         vocab = read_vocab(run_dir / "vocab.txt")
-        model = build_model(config, len(vocab), config["seed"], dev, root)
+        model = build_model(config, len(vocab), config.training.seed, dev, root)
         model.load_state_dict(state["model"])
         model.eval()
         info.update(checkpoint=str(ckpt_path), checkpoint_iteration=int(state["iteration"]))
         info.update(detection_report(model, data, {t.scan for t in data.tasks(split)}))  # COM Output A vs labels in view
     else:
         model = None
-        vocab = build_vocab([]).merged(subgoal_vocab(config["advisor"]).tokens[3:])
+        vocab = build_vocab([]).merged(subgoal_vocab(config.episode.advisor).tokens[3:])
     rollout = Rollout(model, vocab, config)
     tasks = data.tasks(split)
     mode = RolloutMode(policy, ask_policy)
@@ -265,12 +265,12 @@ def evaluate(
     bar = tqdm(total=len(tasks) * len(seeds), desc=f"evaluate {split}", disable=not progress, dynamic_ncols=True)
     start = time.perf_counter()
     for seed in seeds:
-        seed_rows, _ = rollout_split(data, rollout, tasks, split, int(seed), mode, name, config["batch_size"], time_budget, bar.update)
+        seed_rows, _ = rollout_split(data, rollout, tasks, split, int(seed), mode, name, config.training.batch_size, time_budget, bar.update)
         rows.extend(seed_rows)
     bar.close()
     check_trajectory_edges(episodes_frame(rows), data.graphs)  # every recorded step must be a graph edge
     info["wall_s"] = round(time.perf_counter() - start, 3)
-    metrics = write_results(rows, Path(out_dir), config["success_radius"], info)
+    metrics = write_results(rows, Path(out_dir), config.episode.success_radius, info)
     return metrics, Path(out_dir)
 
 
@@ -325,7 +325,7 @@ def config_for_tasks(path: Path) -> tuple[str, str]:
 
 
 def evaluation_config(run_dir: Path | None, config_name: str | None,
-                      tasks_file: Path | None) -> tuple[dict[str, Any], list[str]]:
+                      tasks_file: Path | None) -> tuple[AgentConfig, list[str]]:
     """The config ``vnla evaluate`` uses, and notes for the user: the run's, the named one, else the CPU
     preset fitting ``tasks_file`` (:func:`config_for_tasks`), else ``cpu_default``; a warning when a
     given config is for another task family than the file (its episode length would not fit)."""
@@ -336,22 +336,23 @@ def evaluation_config(run_dir: Path | None, config_name: str | None,
     elif config_name is None and tasks_file is not None:
         config = load_config(fitting)
         notes.append(f"note: {task_type} task file, using config {fitting} (episode length "
-                     f"{config['max_episode_length']}); --config to choose another")
+                     f"{config.episode.max_episode_length}); --config to choose another")
         return config, notes
     else:
         config = load_config(config_name)
-    if tasks_file is not None and bool(load_config(fitting)["mp_tasks"]) != bool(config["mp_tasks"]):
-        family = "multi-priority" if config["mp_tasks"] else "original"
+    if tasks_file is not None and bool(load_config(fitting).mp.tasks) != bool(config.mp.tasks):
+        family = "multi-priority" if config.mp.tasks else "original"
         notes.append(f"warning: {task_type} task file, but the config is for {family} tasks (episode length "
-                     f"{config['max_episode_length']}); {fitting} fits the file")
+                     f"{config.episode.max_episode_length}); {fitting} fits the file")
     return config, notes
 
 
-def run_config(run_dir: Path) -> dict[str, Any]:
-    """The resolved config a run was trained with (``config.json`` of its folder)."""
+def run_config(run_dir: Path) -> AgentConfig:
+    """The resolved config a run was trained with (``config.json`` of its folder).
+
+    Keys added since the run was made take their defaults.
+    """
     path = Path(run_dir) / "config.json"
     if not path.exists():
         raise DataError("not a run folder (no config.json)", path=run_dir)
-    config = {**DEFAULTS, **json.loads(path.read_text())}  # keys added since the run default to the spec
-    validate_config(config, path)
-    return config
+    return AgentConfig.from_dict(read_json(path, "run config"), path)

@@ -23,6 +23,7 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.nav.actions import FIRST_GOAL, FORWARD
 
 NEG_INF = float("-inf")
@@ -107,19 +108,19 @@ class DecoderOutput:
 class VNLAModel(nn.Module):
     """Encoder + decoder step + ask head; see module docstring."""
 
-    def __init__(self, config: dict[str, Any], vocab_size: int, extra_module: nn.Module | None = None) -> None:
+    def __init__(self, config: AgentConfig, vocab_size: int, extra_module: nn.Module | None = None) -> None:
         super().__init__()
         self.extra_module = extra_module
-        self.nav_classes = list(config["nav_classes"])
-        hidden, feat, cov = config["hidden_size"], config["img_feature_size"], config["coverage_size"]
-        drop = config["dropout_ratio"]
+        self.nav_classes = list(config.model.nav_classes)
+        hidden, feat, cov = config.model.hidden_size, config.model.img_feature_size, config.model.coverage_size
+        drop = config.model.dropout_ratio
         self.forward_class = self.nav_classes.index(FORWARD)
-        self.encoder = Encoder(vocab_size, config["word_embed_size"], hidden, drop)
+        self.encoder = Encoder(vocab_size, config.model.word_embed_size, hidden, drop)
         nav_rows = FIRST_GOAL + 1 if FIRST_GOAL in self.nav_classes else FIRST_GOAL
-        self.nav_embedding = nn.Embedding(nav_rows, config["nav_embed_size"], padding_idx=0)
-        self.ask_embedding = nn.Embedding(4, config["ask_embed_size"])
-        self.extra_input_size = int(getattr(extra_module, "output_size", config["extra_input_size"]))
-        in_size = config["nav_embed_size"] + config["ask_embed_size"] + feat + self.extra_input_size
+        self.nav_embedding = nn.Embedding(nav_rows, config.model.nav_embed_size, padding_idx=0)
+        self.ask_embedding = nn.Embedding(4, config.model.ask_embed_size)
+        self.extra_input_size = int(getattr(extra_module, "output_size", config.model.extra_input_size))
+        in_size = config.model.nav_embed_size + config.model.ask_embed_size + feat + self.extra_input_size
         self.drop = SeededDropout(drop)
         self.lstm = nn.LSTMCell(in_size, hidden)
         self.cov_proj = nn.Linear(cov, hidden)
@@ -127,20 +128,20 @@ class VNLAModel(nn.Module):
         self.attn_out = nn.Linear(2 * hidden, hidden, bias=False)
         self.cov_gru = nn.GRUCell(2 * hidden + 1, cov)
         self.nav_head = nn.Linear(hidden, len(self.nav_classes))
-        self.budget_embedding = nn.Embedding(config["max_ask_budget"], config["budget_embed_size"])
-        ask_in = 2 * hidden + feat + len(self.nav_classes) + config["budget_embed_size"]
+        self.budget_embedding = nn.Embedding(config.episode.max_ask_budget, config.model.budget_embed_size)
+        ask_in = 2 * hidden + feat + len(self.nav_classes) + config.model.budget_embed_size
         self.ask_lstm: nn.LSTMCell | None = None
         self.ask_head: nn.Module
-        if config["mp_ask_head"] == "lstm":
+        if config.model.mp_ask_head == "lstm":
             self.ask_lstm = nn.LSTMCell(ask_in, hidden)
             self.ask_head = nn.Linear(hidden, 2)
         else:
             self.ask_head = nn.Sequential(
-                nn.Linear(ask_in, config["ask_hidden_size"]), nn.ReLU(), SeededDropout(drop),
-                nn.Linear(config["ask_hidden_size"], 2),
+                nn.Linear(ask_in, config.model.ask_hidden_size), nn.ReLU(), SeededDropout(drop),
+                nn.Linear(config.model.ask_hidden_size, 2),
             )
-        self.detach_ask_features = not config["backprop_ask_features"]
-        self.detach_softmax = not config["backprop_softmax"]
+        self.detach_ask_features = not config.model.backprop_ask_features
+        self.detach_softmax = not config.model.backprop_softmax
         self.hidden_size, self.coverage_size = hidden, cov
         self.pass1_no_graph = True  # False: record pass 1's decoder graph as before (benchmarks/train_speed.py)
 

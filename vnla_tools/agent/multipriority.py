@@ -8,7 +8,6 @@ multi-priority *data* and *runs*:
 - where a config's task files are (``mp_tasks``: ``explicit``, ``implicit``, ``noroom``,
   ``explicit_3``, ... = the folder ``<root>/mp/<mp_tasks>/`` that ``vnla gen-mp`` wrote, files
   ``asknav_<split>.json`` or, for NoRoom, ``noroom_<split>.json``);
-- N-subtask items (``num_subtasks`` + ``*_per_subtask`` keys) as agent episodes;
 - the vocabulary words the instructions add (``first``, ``then``);
 - the validation score a multi-priority run selects on (``both_succeed_rate``);
 - per-episode subtask completion in priority order;
@@ -42,15 +41,15 @@ def check_mp_tasks(value: Any) -> None:
         )
 
 
-def mp_task_file(root: DataRoot, config: dict[str, Any], split: str, tasks_dir: str | Path | None = None) -> Path:
-    """Task file of ``split`` for a multi-priority config (in ``tasks_dir`` instead of ``<root>/mp/<mp_tasks>``).
+def mp_task_file(root: DataRoot, folder: str, split: str, tasks_dir: str | Path | None = None) -> Path:
+    """Task file of ``split`` for a multi-priority config whose ``mp_tasks`` is ``folder`` (in ``tasks_dir``
+    instead of ``<root>/mp/<folder>``).
 
     NoRoom-MP has test splits only (datasets.md §5); its ``train`` split — read only for the
     evaluation time-budget table — is the explicit folder's training file (with the same number of
     subtasks), whose keys never match NoRoom-MP keys, so every NoRoom-MP budget is
     max_episode_length (the spec's fallback for keys absent from training).
     """
-    folder = config["mp_tasks"]
     prefix = "noroom" if folder.startswith("noroom") else "asknav"
     base = Path(tasks_dir) if tasks_dir is not None else root.mp_dir(folder)
     path = resolve_task_file(base / f"{prefix}_{split}.json")
@@ -59,33 +58,10 @@ def mp_task_file(root: DataRoot, config: dict[str, Any], split: str, tasks_dir: 
     return path
 
 
-def subtask_goal_sets(item: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
-    """Ordered goal sets of a multi-priority item (two-subtask keys or ``goal_viewpoints_per_subtask``)."""
-    if "goal_viewpoints_per_subtask" in item:
-        return tuple(tuple(g) for g in item["goal_viewpoints_per_subtask"])
-    return (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
-
-
 def file_task_kind(path: str | Path, default: str) -> str:
     """Task kind of a task file: ``noroom`` for a ``noroom_<split>.json`` file (original or NoRoom-MP,
     whatever the config's ``task_kind``, so an AskNav-trained model can be evaluated on it), else ``default``."""
     return "noroom" if Path(path).name.startswith("noroom_") else default
-
-
-def n_subtask_task(item: dict[str, Any], kind: str = "asknav") -> Any:
-    """An :class:`~vnla_tools.agent.tasks.AgentTask` from an N-subtask item (``*_per_subtask`` keys).
-
-    Task type ``explicit`` (``noroom_mp`` for kind ``noroom`` or empty room names); time-budget key =
-    (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
-    oracles.md §5's MP keys extended to N.
-    """
-    from vnla_tools.agent.tasks import transformed_task
-
-    rooms = list(item["end_region_name_per_subtask"])
-    roomless = kind == "noroom" or not all(rooms)
-    key = (item["start_region_name"], *(item["object_name_per_subtask"] if roomless else rooms))
-    lengths = tuple(len(t) for t in item.get("trajectories", []))
-    return transformed_task(item, subtask_goal_sets(item), lengths, tuple(key), "noroom_mp" if roomless else "explicit")
 
 
 def selection_score(metrics: dict[str, Any]) -> float:

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.ask_teacher import REASONS
 from vnla_tools.agent.env import EpisodeBatch
 from vnla_tools.agent.model import VNLAModel, ask_loss_scores
@@ -59,20 +60,20 @@ def _masked_ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 class Rollout(nn.Module):
     """Drives a :class:`VNLAModel` (or a reference policy when ``model`` is None) through an :class:`EpisodeBatch`."""
 
-    def __init__(self, model: VNLAModel | None, vocab: Vocab, config: dict[str, Any]) -> None:
+    def __init__(self, model: VNLAModel | None, vocab: Vocab, config: AgentConfig) -> None:
         super().__init__()
         self.model = model
         self.vocab = vocab
-        self.max_input_length = config["max_input_length"]
-        self.ask_loss_on_probabilities = bool(config["ask_loss_on_probabilities"])
-        self.nav_classes = np.array(config["nav_classes"], dtype=np.int64)
+        self.max_input_length = config.data.max_input_length
+        self.ask_loss_on_probabilities = bool(config.model.ask_loss_on_probabilities)
+        self.nav_classes = np.array(config.model.nav_classes, dtype=np.int64)
         to_class = np.full(FIRST_GOAL + 1, -1, dtype=np.int64)
         to_class[self.nav_classes] = np.arange(len(self.nav_classes))
         to_class[IGNORE] = -1
         self.to_class = to_class
         self.forward_class = int(np.flatnonzero(self.nav_classes == FORWARD)[0])
-        self.walk_classes = np.array([c for c in config["nav_classes"] if c not in (END, START, FIRST_GOAL)], dtype=np.int64)
-        self.reencode_all = config["reencode"] == "all"
+        self.walk_classes = np.array([c for c in config.model.nav_classes if c not in (END, START, FIRST_GOAL)], dtype=np.int64)
+        self.reencode_all = config.episode.reencode == "all"
         self.sample_source: Callable[[torch.Tensor], np.ndarray] | None = None  # replay hook: nav samples
         self.trace: Callable[[dict[str, Any]], None] | None = None  # replay hook: per-step record
 

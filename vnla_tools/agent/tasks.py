@@ -17,7 +17,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from vnla_tools.agent.multipriority import n_subtask_task
 from vnla_tools.errors import DataError
 from vnla_tools.io.tasks import read_tasks
 
@@ -63,12 +62,33 @@ def transformed_task(item: dict[str, Any], goal_sets: tuple[tuple[str, ...], ...
     )
 
 
+def subtask_goal_sets(item: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
+    """Ordered goal sets of a multi-priority item (two-subtask keys or ``goal_viewpoints_per_subtask``)."""
+    if "goal_viewpoints_per_subtask" in item:
+        return tuple(tuple(g) for g in item["goal_viewpoints_per_subtask"])
+    return (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
+
+
+def n_subtask_task(item: dict[str, Any], kind: str = "asknav") -> AgentTask:
+    """An :class:`AgentTask` from an N-subtask item (``*_per_subtask`` keys).
+
+    Task type ``explicit`` (``noroom_mp`` for kind ``noroom`` or empty room names); time-budget key =
+    (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
+    oracles.md §5's MP keys extended to N.
+    """
+    rooms = list(item["end_region_name_per_subtask"])
+    roomless = kind == "noroom" or not all(rooms)
+    key = (item["start_region_name"], *(item["object_name_per_subtask"] if roomless else rooms))
+    lengths = tuple(len(t) for t in item.get("trajectories", []))
+    return transformed_task(item, subtask_goal_sets(item), lengths, tuple(key), "noroom_mp" if roomless else "explicit")
+
+
 def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> list[AgentTask]:
     """Expand validated task items (``read_tasks``) into episodes; ``kind`` names original tasks."""
     out: list[AgentTask] = []
     key_room = "object_name" if kind == "noroom" else "end_region_name"
     for item in items:
-        if "goal_viewpoints_per_subtask" in item:  # N-subtask multi-priority item (multipriority.py)
+        if "goal_viewpoints_per_subtask" in item:  # N-subtask multi-priority item
             out.append(n_subtask_task(item, kind))
             continue
         lengths = tuple(len(t) for t in item.get("trajectories", []))

@@ -31,6 +31,7 @@ from torch import distributed as dist
 
 from vnla_tools import __version__
 from vnla_tools.agent.accel import AccelOptions, autocast, compile_decoder, device_features, grad_scaler
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.evaluator import rollout_split, score
@@ -131,7 +132,7 @@ class Trainer:
 
     def __init__(
         self,
-        config: dict[str, Any],
+        config: AgentConfig,
         data: AgentData,
         vocab: Vocab,
         device: torch.device,
@@ -143,7 +144,7 @@ class Trainer:
         self.rank, self.world_size = rank, world_size
         self.accel = accel or AccelOptions()
         self.accel.check(device)
-        seed = config["seed"]
+        seed = config.training.seed
         self.gens = Generators.seeded(seed, rank, device)
         self.model = build_model(config, len(vocab), seed, device, data.root)
         self.model.set_generator(self.gens.dropout)
@@ -157,23 +158,23 @@ class Trainer:
         self.engine: torch.nn.Module = self.rollout
         if world_size > 1:
             self.engine = torch.nn.parallel.DistributedDataParallel(self.rollout, find_unused_parameters=True)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config["lr"], weight_decay=config["weight_decay"])
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay)
         self.settings = EnvSettings.from_config(config)
         self.train_tasks = data.tasks("train")
         self.train_budgets = np.asarray(data.time_budgets(self.train_tasks, "train"))
-        self.order = BatchOrder(len(self.train_tasks), config["batch_size"], self.gens.order)
+        self.order = BatchOrder(len(self.train_tasks), config.training.batch_size, self.gens.order)
         self.sim = data.simulator()
         self.iteration = 0
         self.best = {"val_seen": -1.0, "val_unseen": -1.0, "combined": -1.0}
-        ask = "learned" if config["ask_baseline"] == "teacher" else config["ask_baseline"]
-        self.train_mode = RolloutMode("model", ask, train_conditions=True, nav_feedback=config["nav_feedback"], compute_loss=True)
+        ask = "learned" if config.asking.ask_baseline == "teacher" else config.asking.ask_baseline
+        self.train_mode = RolloutMode("model", ask, train_conditions=True, nav_feedback=config.training.nav_feedback, compute_loss=True)
         self.manifest: dict[str, Any] = {}
 
     def lr_at(self, iteration: int) -> float:
         c = self.config
-        if iteration < c["start_lr_decay"]:
-            return c["lr"]
-        return c["lr"] * c["lr_decay_rate"] ** ((iteration - c["start_lr_decay"]) // c["decay_lr_every"] + 1)
+        if iteration < c.training.start_lr_decay:
+            return c.training.lr
+        return c.training.lr * c.training.lr_decay_rate ** ((iteration - c.training.start_lr_decay) // c.training.decay_lr_every + 1)
 
     def step(self) -> dict[str, float]:
         """One batch: rollout with loss, one Adam step. Returns loss parts and batch success."""
@@ -194,29 +195,29 @@ class Trainer:
             self.scaler.step(self.optimizer)
             self.scaler.update()
         self.iteration += 1
-        length = self.config["max_episode_length"]
+        length = self.config.episode.max_episode_length
         return {
             "loss": float(result.loss.detach()) / length,
             "nav_loss": result.nav_loss / length,
             "ask_loss": result.ask_loss / length,
-            "success": float(final_success(batch, self.config["success_radius"]).mean()),
+            "success": float(final_success(batch, self.config.episode.success_radius).mean()),
         }
 
     def validate(self, split: str) -> dict[str, float]:
         """Pass (i) training conditions (loss) and pass (ii) test conditions (scored) on ``split``."""
         tasks = self.data.tasks(split)
-        cap = self.config["val_max_tasks"]
+        cap = self.config.training.val_max_tasks
         if cap and len(tasks) > cap:
             tasks = tasks[:cap]
-        seed = self.config["seed"] + self.iteration
-        bs = self.config["batch_size"]
+        seed = self.config.training.seed + self.iteration
+        bs = self.config.training.batch_size
         self.model.train()
         with autocast(self.device, self.accel.precision):
             _, loss = rollout_split(self.data, self.rollout, tasks, split, seed, self.train_mode, "model", bs, "train")
             self.model.eval()
             ask = self.train_mode.ask_policy
             rows, _ = rollout_split(self.data, self.rollout, tasks, split, seed, RolloutMode("model", ask), "model", bs)
-        metrics = score(rows, self.config["success_radius"])
+        metrics = score(rows, self.config.episode.success_radius)
         asks = np.mean([len(r["ask_steps"]) for r in rows])
         nav_error = metrics.get("nav_error", metrics.get("second_nav_error"))  # MP: error at the last subtask
         return {"loss": loss, "success": selection_score(metrics), "oracle": metrics.get("oracle_rate"), "nav_error": nav_error, "asks": float(asks), "num": len(rows)}
@@ -231,7 +232,7 @@ class Trainer:
             "best": dict(self.best),
             "generators": self.gens.state(),
             "order": self.order.state(),
-            "config": self.config,
+            "config": self.config.to_dict(),
             "vocab": self.vocab.tokens,
             "version": __version__,
             "manifest": self.manifest,
@@ -286,8 +287,19 @@ def _distributed(device: str) -> tuple[int, int]:
     return dist.get_rank(), dist.get_world_size()
 
 
+def _torch_device(device: str) -> torch.device:
+    """The torch device of ``--device`` (under torchrun each rank takes its ``LOCAL_RANK`` GPU)."""
+    if device != "cuda":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise DataError("--device cuda but no CUDA device is available", field="device")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    return torch.device("cuda", torch.cuda.current_device())
+
+
 def train(
-    config: dict[str, Any],
+    config: AgentConfig,
     root: DataRoot,
     run_dir: Path,
     device: str = "cpu",
@@ -308,45 +320,38 @@ def train(
     """
     run_dir = Path(run_dir)
     check_output_dir(run_dir, what="run folder")
-    if device == "cuda":
-        if not torch.cuda.is_available():
-            raise DataError("--device cuda but no CUDA device is available", field="device")
-        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
-        dev = torch.device("cuda", torch.cuda.current_device())
-    else:
-        dev = torch.device("cpu")
+    dev = _torch_device(device)
     rank, world = _distributed(device)
     ckpt_dir = run_dir / "checkpoints"
     last_path = ckpt_dir / "last.pt"
     state = None
     if resume:
         state = load_checkpoint(last_path)
-        config = dict(state["config"])
+        config = AgentConfig.from_dict(state["config"], last_path)
         if n_iters is not None:
-            config["n_iters"] = n_iters
+            config = config.replace(n_iters=n_iters)
     elif last_path.exists() and not force:
         raise DataError("run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir)
     data = AgentData(root, config, tasks_dir=tasks_dir)
-    splits = ["train"] + list(config["val_splits"])
+    splits = ["train"] + list(config.training.val_splits)
     data.load_scans(splits)
     vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
     trainer = Trainer(config, data, vocab, dev, rank, world, accel)
-    trainer.manifest = {"seed": config["seed"], "tool_version": __version__, "data": data.manifest(splits), "world_size": world}
+    trainer.manifest = {"seed": config.training.seed, "tool_version": __version__, "data": data.manifest(splits), "world_size": world}
     if not trainer.accel.is_default():
         trainer.manifest["accel"] = trainer.accel.manifest()
     trainer.manifest.update(com_manifest(trainer.model))
     if state is not None:
         trainer.load(state)
-    elif config["init_from"] is not None:
-        trainer.manifest.update(warm_start(trainer.model, config, vocab.tokens, Path(config["init_from"])))
+    elif config.training.init_from is not None:
+        trainer.manifest.update(warm_start(trainer.model, config, vocab.tokens, Path(config.training.init_from)))
     csv_path = run_dir / "metrics.csv"
-    fields = list(CSV_FIELDS) + [f"{s}_{k}" for s in config["val_splits"] for k in ("loss", "success", "oracle", "nav_error", "asks")]
+    fields = list(CSV_FIELDS) + [f"{s}_{k}" for s in config.training.val_splits for k in ("loss", "success", "oracle", "nav_error", "asks")]
     log_rows = [r for r in _csv_rows(csv_path) if int(r["iteration"]) <= trainer.iteration] if resume else []
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
-            write_json(run_dir / "config.json", config)
+            write_json(run_dir / "config.json", config.to_dict())
             write_vocab(vocab, run_dir / "vocab.txt")
             write_json(run_dir / "manifest.json", trainer.manifest)
         _write_csv(csv_path, log_rows, fields)
@@ -354,7 +359,7 @@ def train(
     start = time.perf_counter()
     elapsed0 = float(log_rows[-1]["elapsed_s"]) if log_rows else 0.0
     running: dict[str, float] = dict(state.get("running", {})) if state is not None else {}
-    bar = _progress(config["n_iters"], trainer.iteration, enabled=progress and rank == 0)
+    bar = _progress(config.training.n_iters, trainer.iteration, enabled=progress and rank == 0)
     with stop_on_signals(enabled=world == 1) as stop:
         hint = f"vnla train --data {root.path} --out {run_dir}" + (f" --tasks {tasks_dir}" if tasks_dir else "")
         _loop(trainer, config, running, bar, stop, log_rows, csv_path, fields, ckpt_dir, last_path, writer,
@@ -367,13 +372,13 @@ def train(
     return TrainSummary(run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {})
 
 
-def _loop(trainer: Trainer, config: dict[str, Any], running: dict[str, float], bar: Any, stop: StopRequest,
+def _loop(trainer: Trainer, config: AgentConfig, running: dict[str, float], bar: Any, stop: StopRequest,
           log_rows: list[dict[str, Any]], csv_path: Path, fields: Sequence[str], ckpt_dir: Path, last_path: Path,
           writer: Any, on_log: Callable[[dict[str, Any]], None] | None, elapsed0: float, start: float,
           rank: int, world: int, resume_command: str) -> None:
     """The training iterations; ``running`` (the train columns' sums since the last log row) is saved
     with ``last.pt`` so that a resumed run logs the same rows."""
-    while trainer.iteration < config["n_iters"]:
+    while trainer.iteration < config.training.n_iters:
         parts = trainer.step()
         for key, value in parts.items():
             running[key] = running.get(key, 0.0) + value
@@ -381,8 +386,8 @@ def _loop(trainer: Trainer, config: dict[str, Any], running: dict[str, float], b
         bar.update(1)
         bar.set_postfix(loss=f"{running['loss'] / running['n']:.3f}", success=f"{running['success'] / running['n']:.2f}")
         it = trainer.iteration
-        log_now = it % config["log_every"] == 0 or it == config["n_iters"]
-        save_now = it % config["save_every"] == 0 or it == config["n_iters"]
+        log_now = it % config.training.log_every == 0 or it == config.training.n_iters
+        save_now = it % config.training.save_every == 0 or it == config.training.n_iters
         if log_now and rank == 0:
             n = running.pop("n")
             row: dict[str, Any] = {
@@ -393,7 +398,7 @@ def _loop(trainer: Trainer, config: dict[str, Any], running: dict[str, float], b
             }
             running = {}
             scores = {}
-            for split in config["val_splits"]:
+            for split in config.training.val_splits:
                 result = trainer.validate(split)
                 scores[split] = result
                 row.update({f"{split}_{k}": v for k, v in result.items() if k != "num"})
@@ -412,10 +417,10 @@ def _loop(trainer: Trainer, config: dict[str, Any], running: dict[str, float], b
             save_checkpoint({**trainer.state(), "running": dict(running)}, last_path)
         if world > 1:
             dist.barrier()
-        if stop and trainer.iteration < config["n_iters"]:
+        if stop and trainer.iteration < config.training.n_iters:
             bar.close()
             raise Interrupted(
-                f"train stopped by {stop.signal_name} at iteration {it} of {config['n_iters']}; checkpoint saved to "
+                f"train stopped by {stop.signal_name} at iteration {it} of {config.training.n_iters}; checkpoint saved to "
                 f"{last_path}; continue with `{resume_command}`"
             )
 

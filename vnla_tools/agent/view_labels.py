@@ -3,7 +3,7 @@
 An accepted object label is "in view" of (viewpoint, view index) when the centre of one of its
 ``.house`` objects (O lines, category → ``category_mapping_index`` → accepted object) lies inside
 the MatterSim camera frustum of that view — depth > 0.1 m, 60° vertical field of view at 640×480 —
-and within 8 m, the same test the synthetic world uses (``vnla_tools.world.features``) **without**
+and within 8 m, the same test the synthetic world uses (``vnla_tools.camera.in_frustum``) **without**
 its wall test (real houses have no wall geometry here), so it can over-count objects behind walls.
 The camera sits at the viewpoint's connectivity position.
 """
@@ -14,11 +14,11 @@ from typing import Sequence
 
 import numpy as np
 
+from vnla_tools.camera import VIEW_RANGE_M, in_frustum, view_axes
 from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.house import read_house
 from vnla_tools.io.labels import accepted_objects, object_index_by_category_mapping
-from vnla_tools.world.features import MIN_DEPTH_M, TAN_HALF_HFOV, TAN_HALF_VFOV, VIEW_RANGE_M, view_axes
 
 
 class HouseViewLabels:
@@ -60,7 +60,7 @@ class HouseViewLabels:
             depth = np.einsum("bmk,bk->bm", offset, self.forward[view[rows]])
             x = np.einsum("bmk,bk->bm", offset, self.right[view[rows]])
             y = np.einsum("bmk,bk->bm", offset, self.up[view[rows]])
-            seen = (depth > MIN_DEPTH_M) & (np.abs(x) <= depth * TAN_HALF_HFOV) & (np.abs(y) <= depth * TAN_HALF_VFOV)
+            seen = in_frustum(depth, x, y)
             seen &= np.linalg.norm(offset, axis=2) <= VIEW_RANGE_M
             b, m = np.nonzero(seen)
             out[rows[b], label[m]] = True

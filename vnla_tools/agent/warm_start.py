@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from vnla_tools.agent.checkpoint import load_checkpoint
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.data import file_sha256
 from vnla_tools.agent.model import VNLAModel
 from vnla_tools.errors import DataError
@@ -49,12 +50,12 @@ def _class_map(new: list[int], old: list[int]) -> np.ndarray:
     return np.array([old.index(x) if x in old else -1 for x in new], dtype=np.int64)
 
 
-def _axis_maps(name: str, new_shape: torch.Size, old_shape: torch.Size, new_cfg: dict[str, Any],
-               old_cfg: dict[str, Any], token_map: np.ndarray) -> list[np.ndarray] | None:
+def _axis_maps(name: str, new_shape: torch.Size, old_shape: torch.Size, new_cfg: AgentConfig,
+               old_cfg: AgentConfig, token_map: np.ndarray) -> list[np.ndarray] | None:
     """Per axis, the source index of each new index (-1: keep the new value); None when they cannot match."""
     if len(new_shape) != len(old_shape):
         return None
-    nav_map = _class_map(list(new_cfg["nav_classes"]), list(old_cfg["nav_classes"]))
+    nav_map = _class_map(list(new_cfg.model.nav_classes), list(old_cfg.model.nav_classes))
     maps: list[np.ndarray] = []
     for axis, (n, o) in enumerate(zip(new_shape, old_shape)):
         if name == "encoder.embedding.weight" and axis == 0:
@@ -72,20 +73,20 @@ def _axis_maps(name: str, new_shape: torch.Size, old_shape: torch.Size, new_cfg:
     return maps
 
 
-def _ask_input_map(new_cfg: dict[str, Any], old_cfg: dict[str, Any], nav_map: np.ndarray) -> np.ndarray:
+def _ask_input_map(new_cfg: AgentConfig, old_cfg: AgentConfig, nav_map: np.ndarray) -> np.ndarray:
     """Ask-head input columns: [h_tilde, o, feature] one to one, nav softmax by class, budget embedding one to one."""
-    lead = 2 * int(new_cfg["hidden_size"]) + int(new_cfg["img_feature_size"])
-    old_k = len(old_cfg["nav_classes"])
-    budget = np.arange(int(new_cfg["budget_embed_size"])) + lead + old_k
+    lead = 2 * int(new_cfg.model.hidden_size) + int(new_cfg.model.img_feature_size)
+    old_k = len(old_cfg.model.nav_classes)
+    budget = np.arange(int(new_cfg.model.budget_embed_size)) + lead + old_k
     soft = np.where(nav_map >= 0, nav_map + lead, -1)
     return np.concatenate([np.arange(lead), soft, budget])
 
 
-def warm_start(model: VNLAModel, config: dict[str, Any], tokens: list[str], source: Path) -> dict[str, Any]:
+def warm_start(model: VNLAModel, config: AgentConfig, tokens: list[str], source: Path) -> dict[str, Any]:
     """Copy ``source``'s weights into ``model`` (see module docstring); returns the run-manifest entry."""
     path = source_checkpoint(Path(source))
     state = load_checkpoint(path)
-    old_cfg, old_tokens = state["config"], list(state["vocab"])
+    old_cfg, old_tokens = AgentConfig.from_dict(state["config"], path), list(state["vocab"])
     old_index = {t: i for i, t in enumerate(old_tokens)}
     token_map = np.array([old_index.get(t, -1) for t in tokens], dtype=np.int64)
     old_params = state["model"]

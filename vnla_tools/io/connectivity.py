@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -11,6 +10,7 @@ import numpy as np
 from scipy.sparse.csgraph import csgraph_from_dense, dijkstra
 
 from vnla_tools.errors import DataError
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.dataroot import DataRoot
 
 
@@ -106,12 +106,7 @@ def parse_connectivity(path: str | Path, scan: str | None = None) -> NavGraph:
     """Read and validate one ``<scan>_connectivity.json`` file."""
     path = Path(path)
     scan = scan or path.name.replace("_connectivity.json", "")
-    try:
-        items = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError("connectivity file not found", path=path) from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
+    items = read_json(path, "connectivity file")
     if not isinstance(items, list) or not items:
         raise DataError("expected a non-empty JSON list of viewpoints", path=path)
     n = len(items)

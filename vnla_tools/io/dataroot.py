@@ -1,9 +1,8 @@
-"""Data-root resolution and the paths inside a data root (DESIGN.md "Data root")."""
+"""The paths inside a data root (README "Data root"); finding the root is :mod:`vnla_tools.dataroot`."""
 
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,25 +81,3 @@ class DataRoot:
         if not path.exists():
             raise DataError("split file not found", path=path)
         return [s for s in path.read_text().split() if s]
-
-
-def resolve_data_root(data: str | Path | None = None, announce: bool = True) -> DataRoot:
-    """Find the data root: ``--data``, ``$VNLA_DATA_DIR``, ``$PT_DATA_DIR``, ``./data``, else the embedded default.
-
-    The embedded default world is generated once into the cache folder and reused.
-    """
-    for candidate in (data, os.environ.get("VNLA_DATA_DIR"), os.environ.get("PT_DATA_DIR")):
-        if candidate:
-            path = Path(candidate)
-            if not path.is_dir():
-                raise DataError("data root does not exist", path=path)
-            return DataRoot(path)
-    local = Path("data")
-    if local.is_dir():
-        return DataRoot(local)
-    from vnla_tools.world.default import ensure_default_world
-
-    path = ensure_default_world(default_cache_dir(), announce=announce)
-    if announce:
-        print(f"vnla: using the embedded default world at {path}", file=sys.stderr)
-    return DataRoot(path)

@@ -24,15 +24,16 @@ the simulator's viewIndex 0..35.
 from __future__ import annotations
 
 import abc
-import json
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from scipy.sparse import csr_matrix
 
+from vnla_tools.camera import NUM_VIEWS
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
+from vnla_tools.io.jsonfile import read_json, read_json_object
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.feature_tsv import REAL_DIM, VIEWS, KeyCheck, conversion_lock, convert_tsv, is_fresh, store_paths, tsv_signature
 
@@ -71,7 +72,7 @@ def _batch(scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_ind
     view = np.asarray(view_index, dtype=np.int64).reshape(-1)
     if not (len(names) == len(vp) == len(view)):
         raise DataError(f"batch lengths differ: {len(names)} scans, {len(vp)} viewpoints, {len(view)} views")
-    bad = np.flatnonzero((view < 0) | (view >= VIEWS))
+    bad = np.flatnonzero((view < 0) | (view >= NUM_VIEWS))
     if len(bad):
         raise DataError(f"view index {view[bad[0]]} at batch position {bad[0]} is outside 0..35", field="view_index")
     uniq, inverse = np.unique(names.astype(str), return_inverse=True) if len(names) else (np.array([], str), np.zeros(0, np.int64))
@@ -134,7 +135,7 @@ def write_synthetic_store(
     for ptr, count in zip(indptr, viewpoint_counts):
         offsets.append(total)
         pointers.append(ptr[:-1] + nnz)
-        total += count * VIEWS
+        total += count * NUM_VIEWS
         nnz += int(ptr[-1])
     arrays = {
         "view_indptr": np.concatenate(pointers + [np.array([nnz])]).astype(np.int64),
@@ -166,10 +167,7 @@ class SyntheticFeatureStore(FeatureStore):
 
     def __init__(self, folder: Path, dim: int | None = None) -> None:
         path = folder / MANIFEST
-        try:
-            self.manifest = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
+        self.manifest = read_json_object(path, "feature store manifest")
         if self.manifest.get("format") != SYNTHETIC_FORMAT:
             raise DataError(f"not a synthetic feature store (format must be {SYNTHETIC_FORMAT})", path=path, field="format")
         for key in MANIFEST_KEYS:
@@ -188,7 +186,7 @@ class SyntheticFeatureStore(FeatureStore):
         self.weights, self.room, self.noise = arrays["view_weights"], arrays["view_room"], arrays["view_noise"]
         self.num_labels = int(self.manifest["num_labels"])
         self.rows = {
-            s["scan"]: s["offset"] + VIEWS * np.arange(s["viewpoints"], dtype=np.int64) for s in self.manifest["scans"]
+            s["scan"]: s["offset"] + NUM_VIEWS * np.arange(s["viewpoints"], dtype=np.int64) for s in self.manifest["scans"]
         }
         self.label_proj, self.room_proj, self.noise_bank = projection_matrices(
             int(self.manifest["projection_seed"]), self.dim, self.num_labels,
@@ -220,7 +218,7 @@ class SyntheticFeatureStore(FeatureStore):
         if house not in self._house_draws:
             entry = self.manifest["scans"][house]
             start, count = int(entry["offset"]), int(entry["viewpoints"])
-            regions = int(np.max(self.region[start:start + count * VIEWS], initial=0)) + 1
+            regions = int(np.max(self.region[start:start + count * NUM_VIEWS], initial=0)) + 1
             rng = np.random.default_rng([int(self.manifest["projection_seed"]), self.dim, _APPEARANCE_STREAM, house])
             self._house_draws[house] = (
                 rng.standard_normal((self.num_labels, self.dim), dtype=np.float32),
@@ -240,7 +238,7 @@ class SyntheticFeatureStore(FeatureStore):
             region = np.asarray(self.region[rows[mine]], dtype=np.int64)
             extra = np.asarray(sparse[mine] @ style, dtype=np.float32) * np.float32(scale["house_style"])
             extra += regions[region] * np.float32(scale["region_style"])
-            extra += texture[local // VIEWS] * np.float32(scale["viewpoint_texture"])
+            extra += texture[local // NUM_VIEWS] * np.float32(scale["viewpoint_texture"])
             out[mine] += extra
 
     def _rows(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
@@ -290,12 +288,9 @@ class SyntheticFeatureStore(FeatureStore):
 
 def _connectivity_items(root: DataRoot, scan: str) -> list[dict]:
     path = root.connectivity_file(scan)
-    try:
-        items = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(f"unknown scan '{scan}': no connectivity file", path=path) from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
+    if not path.exists():
+        raise DataError(f"unknown scan '{scan}': no connectivity file", path=path)
+    items = read_json(path, "connectivity file")
     if not isinstance(items, list) or not all(isinstance(item, dict) and "image_id" in item for item in items):
         raise DataError("every viewpoint needs an image_id", path=path, field="image_id")
     return items

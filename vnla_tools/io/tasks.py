@@ -28,6 +28,7 @@ from typing import Any, Iterable, Mapping
 import jsonschema
 
 from vnla_tools.errors import DataError
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.atomic import write_json
 from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot

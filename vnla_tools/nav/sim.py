@@ -25,17 +25,21 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from vnla_tools.camera import (
+    ELEVATION_INCREMENT,
+    ELEVATION_THRESHOLD,
+    HEADING_COUNT,
+    HEADING_INCREMENT,
+    IMAGE_HEIGHT,
+    IMAGE_WIDTH,
+    NUM_VIEWS,
+    VFOV,
+)
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import NavGraph
 
-HEADING_COUNT = 12
-NUM_VIEWS = 36
-HEADING_INCREMENT = 2 * math.pi / HEADING_COUNT
-ELEVATION_INCREMENT = math.pi / 6
-ELEVATION_THRESHOLD = math.pi / 12
-# VNLA's camera: 640x480, vertical FOV 60 deg; MatterSim keeps candidates within vfov*W/H/2 = 40 deg.
-CAMERA_WIDTH, CAMERA_HEIGHT, CAMERA_VFOV = 640, 480, math.radians(60)
-CANDIDATE_COS = math.cos(CAMERA_VFOV * CAMERA_WIDTH / CAMERA_HEIGHT / 2)
+# MatterSim keeps navigable candidates within vfov * W / H / 2 = 40 degrees of the camera heading.
+CANDIDATE_COS = math.cos(VFOV * IMAGE_WIDTH / IMAGE_HEIGHT / 2)
 
 
 def snap_heading_step(headings: np.ndarray) -> np.ndarray:

@@ -24,6 +24,7 @@ from vnla_tools.com.outputs import ComPaths, load_com
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_output, dumps_json, write_bytes, write_text
 from vnla_tools.io.connectivity import NavGraph, load_graphs
+from vnla_tools.dataroot import run_data_root
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.metrics import (
@@ -84,20 +85,14 @@ class ReportResult:
     notes: list[str]
 
 
-def _data_root(run: Run, fallback: Path | None) -> DataRoot | None:
-    """The config's data root, else the one ``vnla train`` recorded in manifest.json, else ``fallback``."""
+def _data_root(run: Run, data: Path | None) -> DataRoot | None:
+    """``--data``, else the root the run's config or ``manifest.json`` names, else the environment or ``./data``."""
     recorded = run.manifest().get("data")
     values = [run.config.get(key) for key in DATA_KEYS]
     if isinstance(recorded, dict):
         values.append(recorded.get("data_root"))
-    for value in values:
-        if isinstance(value, str) and value:
-            for candidate in (Path(value), run.path / value):
-                if (candidate / "connectivity").is_dir():
-                    return DataRoot(candidate)
-    if fallback is not None and (Path(fallback) / "connectivity").is_dir():
-        return DataRoot(Path(fallback))
-    return None
+    named = [Path(v) for v in values if isinstance(v, str) and v]
+    return run_data_root(data, [c for p in named for c in (p, run.path / p)])
 
 
 def _scoring(run: Run, radius: float | None, comparison: str | None) -> tuple[float, str]:
@@ -112,18 +107,16 @@ def _scoring(run: Run, radius: float | None, comparison: str | None) -> tuple[fl
 
 
 def _com_source(run: Run, root: DataRoot | None) -> Path | None:
-    """The COM file the run's model used (``com`` config value, read by the COM module's parser)."""
-    from vnla_tools.agent.com_module import com_settings
-
-    settings = com_settings(run.config.get("com"))
-    if settings is None or (settings.path is None and root is None):
+    """The COM ``.pt`` file the run's model used, as ``vnla train`` recorded it in ``manifest.json``."""
+    recorded = run.manifest().get("com_matrix")
+    name = recorded.get("file") if isinstance(recorded, dict) else None
+    if not isinstance(name, str) or not name:
         return None
-    source = settings.source(root)
-    candidates = [source] if settings.path is None or source.is_absolute() else [source, run.path / settings.path]
-    for candidate in candidates:
-        if (candidate.suffix == ".pt" and candidate.is_file()) or Path(str(candidate) + ".pt").is_file():
-            return candidate
-    return None
+    given = Path(name)
+    candidates = [given] if given.is_absolute() else [given, run.path / given]
+    if root is not None and not given.is_absolute():
+        candidates.append(root.path / given)
+    return next((c for c in candidates if c.is_file()), None)
 
 
 def _phases(splits: Sequence[str]) -> dict[str, list[str]]:
@@ -153,7 +146,8 @@ def _report_run(
     if root is not None:
         graphs = load_graphs(root, sorted(episodes["scan"].astype(str).unique()))
     else:
-        notes.append("no data root with connectivity graphs (config `data_root` or `--data`): no episode maps")
+        notes.append("no data root with connectivity graphs (--data, the run's config or manifest, "
+                     "$VNLA_DATA_DIR, $PT_DATA_DIR, ./data): no episode maps")
     splits = sorted(episodes["split"].astype(str).unique(), key=split_order)
     by_split = {s: episodes[episodes["split"] == s].reset_index(drop=True) for s in splits}
     summaries = {s: summarize_seeds(by_split[s], radius, comparison, graphs=graphs) for s in splits}
@@ -195,18 +189,18 @@ def _report_run(
     com = _com_source(run, root) if trained else None
     if com is not None:
         path = out / "figures" / f"{run.slug}_com.png"
-        prefix = com.with_suffix("") if com.suffix == ".pt" else com
+        prefix = com.with_suffix("")
         built = ComPaths(prefix).png
         if built.is_file():  # build-com already drew this matrix's heatmap
             write_bytes(path, built.read_bytes())
         else:
             matrix, labels = load_com(com)
             with atomic_output(path) as tmp:
-                plot_com_heatmap(matrix.numpy(), labels, tmp, title=f"COM used by {run.label} ({com.name})")
-        report.figures.append((f"COM heatmap ({com.name})", path))
+                plot_com_heatmap(matrix.numpy(), labels, tmp, title=f"COM used by {run.label} ({prefix.name})")
+        report.figures.append((f"COM heatmap ({prefix.name})", path))
         written.append(path)
-    elif run.config.get("com") and trained:
-        notes.append("the config names a COM but its file was not found: no heatmap")
+    elif run.manifest().get("com_matrix") and trained:
+        notes.append("the run's manifest names a COM matrix but its file was not found: no heatmap")
 
     if graphs is not None and maps_per_outcome > 0:
         report.maps = _maps(run, episodes, splits, root, graphs, radius, comparison, out, maps_per_outcome, map_seed)
@@ -368,7 +362,8 @@ def build_report(
 ) -> ReportResult:
     """Write the report of every run under ``runs`` (default ``./runs``) into ``out``.
 
-    ``data`` is the data root for maps when a run's config names none; ``radius``/``comparison``
+    ``data`` is the data root for the episode maps (else the run's recorded root, ``$VNLA_DATA_DIR``,
+    ``$PT_DATA_DIR``, ``./data``: :func:`vnla_tools.dataroot.run_data_root`); ``radius``/``comparison``
     override what each run's ``metrics.json`` recorded (else 2.0 m, ``<=``). ``cells``: ``std``
     (mean ± std over seeds), ``mean`` or ``sem`` (mean ± 1.95·SEM). ``dataset_stats``: a data root
     whose gen-tasks / gen-mp ``stats.csv`` files become Tables 4.4.1 and 4.4.6; with it a report

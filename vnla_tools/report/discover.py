@@ -8,7 +8,6 @@ folder), else to the folder above ``eval/`` when it sits in ``eval/<split>/``, e
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from vnla_tools.errors import DataError
+from vnla_tools.io.jsonfile import read_json_object
 from vnla_tools.metrics import ORIGINAL_TYPES
 
 EPISODES_FILE = "episodes.parquet"
@@ -56,7 +56,7 @@ class Run:
     def manifest(self) -> dict[str, Any]:
         """The run's ``manifest.json`` (written by ``vnla train``), ``{}`` when absent."""
         path = self.path / MANIFEST_FILE
-        return _read_json(path) if path.is_file() else {}
+        return read_json_object(path, "run file") if path.is_file() else {}
 
     def recorded_metrics(self) -> list[dict[str, Any]]:
         """The ``metrics.json`` files beside the episode files (those that parse as JSON objects)."""
@@ -64,18 +64,8 @@ class Run:
         for episodes in self.episode_files:
             path = episodes.parent / METRICS_FILE
             if path.is_file():
-                found.append(_read_json(path))
+                found.append(read_json_object(path, "run file"))
         return found
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        value = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
-    if not isinstance(value, dict):
-        raise DataError("expected a JSON object", path=path)
-    return value
 
 
 def _run_folder(episodes: Path, top: Path) -> Path:
@@ -108,7 +98,7 @@ def discover_runs(dirs: Sequence[str | Path] | None = None) -> list[Run]:
                 rel = folder.relative_to(top).as_posix() if folder != top else ""
                 name = rel if rel and rel != "." else (folder.resolve().name or "run")
                 config_path = folder / CONFIG_FILE
-                config = _read_json(config_path) if config_path.is_file() else {}
+                config = read_json_object(config_path, "run file") if config_path.is_file() else {}
                 runs[key] = Run(name, folder, config)
             runs[key].episode_files.append(episodes)
     named: dict[str, Run] = {}

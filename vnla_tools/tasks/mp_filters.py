@@ -12,13 +12,13 @@ violation is reported, located by file and task.
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from vnla_tools.errors import DataError
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.tasks import parse_task_json
@@ -36,10 +36,7 @@ def folder_settings(folder: Path) -> tuple[str, int, Window]:
     manifest = folder / "manifest.json"
     options: dict = {}
     if manifest.exists():
-        try:
-            options = json.loads(manifest.read_text()).get("options", {})
-        except json.JSONDecodeError as exc:
-            raise DataError(f"invalid JSON: {exc.msg}", path=manifest, line=exc.lineno, column=exc.colno) from None
+        options = read_json(manifest, "multi-priority manifest").get("options", {})
     name, _, count = folder.name.partition("_")
     task_type = options.get("task_type", name)
     if task_type not in ("explicit", "implicit", "noroom"):

@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from vnla_tools.camera import ELEVATION_INCREMENT, HEADING_COUNT, HEADING_INCREMENT, NUM_VIEWS
 from vnla_tools.io.connectivity import NavGraph
-from vnla_tools.nav.sim import HEADING_COUNT, HEADING_INCREMENT, NUM_VIEWS, BatchSimulator, snap_heading_step
+from vnla_tools.nav.sim import BatchSimulator, snap_heading_step
 from vnla_tools.nav.teacher import MAX_ACTIONS, next_actions
 
 INCOMPLETE = 1 << 20  # length of a rollout that hits the action cap; larger than any window
@@ -106,7 +107,7 @@ class HouseLegs:
             vps = np.repeat(pv, NUM_VIEWS)
             views = np.tile(np.arange(NUM_VIEWS), len(pv))
             headings = (views % HEADING_COUNT) * HEADING_INCREMENT
-            elevations = (views // HEADING_COUNT - 1) * (np.pi / 6)
+            elevations = (views // HEADING_COUNT - 1) * ELEVATION_INCREMENT
             sim.new_episodes_ix(np.zeros(len(vps), dtype=np.intp), vps, headings, elevations)
             acts = next_actions(sim, np.repeat(pg, NUM_VIEWS)[:, None])
             sim.make_actions(acts)

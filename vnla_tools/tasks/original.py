@@ -37,13 +37,14 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from vnla_tools.camera import HEADING_COUNT, HEADING_INCREMENT
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.house import read_house
-from vnla_tools.nav.sim import HEADING_COUNT, HEADING_INCREMENT, BatchSimulator
+from vnla_tools.nav.sim import BatchSimulator
 from vnla_tools.nav.teacher import next_actions
 from vnla_tools.tasks.goals import KINDS, HouseLayout, Target, house_layout, house_targets
 from vnla_tools.tasks.stats import split_statistics, statistics_csv, statistics_markdown

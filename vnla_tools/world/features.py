@@ -14,17 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vnla_tools.camera import NUM_VIEWS, VIEW_RANGE_M, in_frustum, view_axes
 from vnla_tools.world.layout import Layout
 from vnla_tools.world.objects import Objects
 from vnla_tools.world.viewpoints import Viewpoints, crosses_opening
 
-VIEWS = 36
-HEADINGS = 12
-TAN_HALF_VFOV = float(np.tan(np.radians(30.0)))
-TAN_HALF_HFOV = TAN_HALF_VFOV * 640.0 / 480.0
-VIEW_RANGE_M = 8.0
 WEIGHT_SCALE_M = 3.5
-MIN_DEPTH_M = 0.1
 
 
 @dataclass
@@ -35,17 +30,6 @@ class ViewContents:
     labels: np.ndarray  # [nnz] uint16, accepted-object index
     weights: np.ndarray  # [nnz] float32
     room: np.ndarray  # [n * 36] uint8, region-letter index of the viewpoint's region
-
-
-def view_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Camera forward, right and up unit vectors of the 36 views, each [36, 3]."""
-    k = np.arange(VIEWS)
-    heading = np.radians(30.0 * (k % HEADINGS))
-    elevation = np.radians(30.0 * (k // HEADINGS - 1))
-    forward = np.column_stack([np.sin(heading) * np.cos(elevation), np.cos(heading) * np.cos(elevation), np.sin(elevation)])
-    right = np.column_stack([np.cos(heading), -np.sin(heading), np.zeros(VIEWS)])
-    up = np.cross(right, forward)
-    return forward, right, up
 
 
 def line_of_sight(layout: Layout, viewpoints: Viewpoints, objects: Objects) -> np.ndarray:
@@ -67,24 +51,24 @@ def line_of_sight(layout: Layout, viewpoints: Viewpoints, objects: Objects) -> n
 def view_contents(layout: Layout, viewpoints: Viewpoints, objects: Objects, letter_index: np.ndarray) -> ViewContents:
     """Sparse (label, weight) rows for every (viewpoint, view); ``letter_index[r]`` = letter index of room r."""
     n, m = viewpoints.count, objects.count
-    rooms = np.repeat(letter_index[viewpoints.region].astype(np.uint8), VIEWS)
+    rooms = np.repeat(letter_index[viewpoints.region].astype(np.uint8), NUM_VIEWS)
     if m == 0:
-        return ViewContents(np.zeros(n * VIEWS + 1, np.int64), np.zeros(0, np.uint16), np.zeros(0, np.float32), rooms)
+        return ViewContents(np.zeros(n * NUM_VIEWS + 1, np.int64), np.zeros(0, np.uint16), np.zeros(0, np.float32), rooms)
     forward, right, up = view_axes()
     delta_all = objects.centre[None, :, :] - viewpoints.positions[:, None, :]  # [n, m, 3]
     dist_all = np.linalg.norm(delta_all, axis=2)
     vp, obj = np.nonzero(line_of_sight(layout, viewpoints, objects) & (dist_all <= VIEW_RANGE_M))
     delta = delta_all[vp, obj]  # [P, 3]
     depth, across, high = delta @ forward.T, delta @ right.T, delta @ up.T  # [P, 36]
-    seen = (depth > MIN_DEPTH_M) & (np.abs(across) <= depth * TAN_HALF_HFOV) & (np.abs(high) <= depth * TAN_HALF_VFOV)
+    seen = in_frustum(depth, across, high)
     pair, view = np.nonzero(seen)
-    row = vp[pair] * VIEWS + view
+    row = vp[pair] * NUM_VIEWS + view
     num_labels = int(objects.label.max()) + 1
     key = row * num_labels + objects.label[obj[pair]]
     w = np.exp(-dist_all[vp[pair], obj[pair]] / WEIGHT_SCALE_M)
     uniq, inverse = np.unique(key, return_inverse=True)
     summed = np.bincount(inverse, weights=w, minlength=len(uniq))
     urow = uniq // num_labels
-    indptr = np.zeros(n * VIEWS + 1, np.int64)
-    np.cumsum(np.bincount(urow, minlength=n * VIEWS), out=indptr[1:])
+    indptr = np.zeros(n * NUM_VIEWS + 1, np.int64)
+    np.cumsum(np.bincount(urow, minlength=n * NUM_VIEWS), out=indptr[1:])
     return ViewContents(indptr, (uniq % num_labels).astype(np.uint16), summed.astype(np.float32), rooms)

@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 
 from vnla_tools import __version__
+from vnla_tools.camera import NUM_VIEWS
 from vnla_tools.errors import DataError
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.atomic import make_dirs, remove_empty_dirs, write_json, write_text
@@ -28,7 +29,7 @@ from vnla_tools.io.features import REAL_DIM, SYNTHETIC_DIR, write_synthetic_stor
 from vnla_tools.io.house import write_house
 from vnla_tools.io.panorama_regions import write_panorama_to_region
 from vnla_tools.world.export import connectivity_json, house_tables, image_ids, scan_names
-from vnla_tools.world.features import VIEWS, view_contents
+from vnla_tools.world.features import view_contents
 from vnla_tools.world.layout import Layout, make_layout
 from vnla_tools.world.objects import Objects, add_missing_labels, place_objects
 from vnla_tools.world.priors import PRIORS_FILE, load_priors
@@ -120,14 +121,14 @@ def make_world(
             start += sizes[split]
             write_text(root.split_file(split), "".join(f"{s}\n" for s in chosen))
         noise = [
-            np.random.default_rng([seed, _NOISE, h]).integers(0, NOISE_BANK, size=(vps.count * VIEWS, NOISE_TERMS))
+            np.random.default_rng([seed, _NOISE, h]).integers(0, NOISE_BANK, size=(vps.count * NUM_VIEWS, NOISE_TERMS))
             for h, vps in enumerate(viewpoints)
         ]
         write_synthetic_store(
             root.features_dir / SYNTHETIC_DIR, names, [v.count for v in viewpoints],
             [c.indptr for c in contents], [c.labels for c in contents], [c.weights for c in contents],
             [c.room for c in contents], noise,
-            regions=[np.repeat(v.region, VIEWS) for v in viewpoints],
+            regions=[np.repeat(v.region, NUM_VIEWS) for v in viewpoints],
             manifest={
                 "default_dim": int(feature_dim), "projection_seed": int(seed), "num_labels": len(priors.labels),
                 "num_rooms": len(priors.letters), "noise_bank": NOISE_BANK, "room_scale": ROOM_SCALE,

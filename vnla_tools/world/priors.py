@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -11,6 +10,7 @@ import numpy as np
 
 import data_specs
 from vnla_tools.errors import DataError
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.labels import accepted_objects, region_letters
 
 PRIORS_FILE = Path(data_specs.__file__).parent / "world_priors.json"
@@ -60,12 +60,7 @@ def _program(spec: dict[str, Any], letters: list[str], where: str) -> LevelProgr
 
 def load_priors(path: Path = PRIORS_FILE) -> WorldPriors:
     """Read and check the priors: every label known, every accepted label reachable from some room."""
-    try:
-        spec = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError("world priors file not found", path=path) from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"invalid JSON: {exc.msg}", path=path, line=exc.lineno, column=exc.colno) from None
+    spec = read_json(path, "world priors file")
     labels = accepted_objects()
     letters = region_letters()
     label_ix = {name: i for i, name in enumerate(labels)}

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from vnla_tools.errors import DataError
-from vnla_tools.report.demo import _batches, demo_stages, run_demo
+from vnla_tools.pipeline import _batches, demo_stages, run_demo
 
 
 def test_stages_cover_the_pipeline_in_order(tmp_path: Path) -> None:
@@ -34,7 +34,7 @@ def test_trainings_run_side_by_side_and_travel_to_worker_processes(tmp_path: Pat
         if stage.side_by_side:
             pickle.dumps(stage.work)  # spawned workers receive the call by pickle
     explicit = next(s for s in stages if s.name.startswith("train explicit"))
-    assert explicit.work.args[0]["init_from"] == str((tmp_path / "runs" / "baseline").resolve())
+    assert explicit.work.args[0].training.init_from == str((tmp_path / "runs" / "baseline").resolve())
 
 
 def test_demo_refuses_an_existing_data_root(tmp_path: Path) -> None:

@@ -1,5 +1,7 @@
 """``vnla demo``: the whole pipeline on a fresh synthetic world, one progress line per stage.
 
+The one module that drives every stage, so it sits above the agent and the report.
+
 make-world -> gen-tasks -> build-com (COM, COM-RO, COM-WS) -> gen-mp (explicit, implicit, NoRoom)
 -> train (baseline, COM, explicit and implicit multi-priority; the shipped ``cpu_*`` configs with a
 small budget) -> evaluate (each agent on its test seen / unseen tasks, the explicit agent also on
@@ -16,12 +18,15 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.threads import apply_inherited_policy
+
+if TYPE_CHECKING:
+    from vnla_tools.agent.config import AgentConfig
 
 
 @dataclass(frozen=True)
@@ -107,7 +112,7 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
                for t in MP_TYPES]
     seeds = DEFAULT_SEEDS[: size.eval_seeds]
 
-    def config_of(config_name: str) -> dict[str, Any]:
+    def config_of(config_name: str) -> AgentConfig:
         mp = config_name.startswith("cpu_mp_")
         iters = size.mp_train_iters if mp else size.train_iters
         every = max(1, iters // 3)  # three validations per run
@@ -117,7 +122,7 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
             overrides["init_from"] = str((runs / "baseline").resolve())
         return load_config(config_name, overrides)
 
-    def evaluations(name: str, config: dict[str, Any]) -> list[Stage]:
+    def evaluations(name: str, config: AgentConfig) -> list[Stage]:
         found = []
         run_dir = runs / name
         for split in EVAL_SPLITS:
@@ -141,8 +146,8 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
         configs = {name: config_of(config_name) for name, config_name in trained}
         for name, config_name in trained:
             config = configs[name]
-            stages.append(Stage(f"train {name} ({config_name}, {config['n_iters']} iterations, batch "
-                                f"{config['batch_size']}{', from baseline' if config['init_from'] else ''})",
+            stages.append(Stage(f"train {name} ({config_name}, {config.training.n_iters} iterations, batch "
+                                f"{config.training.batch_size}{', from baseline' if config.training.init_from else ''})",
                                 partial(train, config, root, runs / name, progress=False), side_by_side=f"train{group}"))
         for name, _ in trained:
             stages += evaluations(name, configs[name])
