@@ -429,11 +429,13 @@ def train_command(data: Path | None, config_name: str | None, out: Path | None, 
 @click.option("--time-budget", type=click.Choice(["eval", "train", "max"]), default="eval", show_default=True,
               help="Episode length: eval = mean + 1.95 SEM of the train split per key (VNLA), train = the task's own "
                    "trajectories, max = max_episode_length.")
+@click.option("--comparison", type=click.Choice(["<=", "<"]), default="<=", show_default=True,
+              help="Success test d <= r (VNLA) or d < r (R2R), r the config's success_radius.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @features_options
 def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seeds: int, policy: str,
                      ask_policy: str | None, tasks_file: Path | None, checkpoint: str | None, config_name: str | None,
-                     time_budget: str, out: Path | None, device: str, features_cache: Path | None,
+                     time_budget: str, comparison: str, out: Path | None, device: str, features_cache: Path | None,
                      features_dtype: str) -> None:
     """Roll a policy out under test conditions; write episodes.parquet and metrics.json."""
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate, evaluation_config
@@ -444,7 +446,7 @@ def evaluate_command(data: Path | None, run_dir: Path | None, split: str, n_seed
     metrics, out_dir = evaluate(
         root_of(data, features_cache, features_dtype), config, split=split, seeds=DEFAULT_SEEDS[:n_seeds],
         policy=policy, ask_policy=ask_policy, out_dir=out, run_dir=run_dir, tasks_file=tasks_file, checkpoint=checkpoint, device=device,
-        time_budget=time_budget,
+        time_budget=time_budget, comparison=comparison,
     )
     mean = metrics["mean"]
     units = {**{k: percent for k in RATE_KEYS}, "nav_error": lambda v: f"{v:.2f} m", "length": lambda v: f"{v:.2f} m",

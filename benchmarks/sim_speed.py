@@ -102,8 +102,8 @@ def time_array(sim: BatchSimulator, start: tuple, actions: list[np.ndarray], rea
     if read:
         for a in actions:
             sim.make_actions(a)
-            (sim.viewpoint_ix, sim.view_index, sim.heading, sim.elevation, sim.nav_ix, sim.nav_count,
-             sim.nav_mask, sim.nav_rel_heading, sim.nav_rel_elevation, sim.nav_rel_distance)
+            (sim.viewpoint_ix, sim.view_index, sim.heading, sim.elevation, sim.nav_ix, sim.nav_count,  # noqa: B018
+             sim.nav_mask, sim.nav_rel_heading, sim.nav_rel_elevation, sim.nav_rel_distance)  # reads every array
     else:
         for a in actions:
             sim.make_actions(a)

@@ -4,18 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from vnla_tools.io.connectivity import NavGraph, all_pairs
+from nav_helpers import chain_edges, make_graph
+
+from vnla_tools.io.connectivity import NavGraph
 
 
 def corridor_graph(n: int = 8, spacing: float = 1.5, scan: str = "corridor") -> NavGraph:
     """n viewpoints on the +y axis, each linked to its neighbours (ids v0..v{n-1})."""
     positions = np.zeros((n, 3))
     positions[:, 1] = np.arange(n) * spacing
-    adjacency = np.zeros((n, n), dtype=bool)
-    idx = np.arange(n - 1)
-    adjacency[idx, idx + 1] = adjacency[idx + 1, idx] = True
-    distances, next_hop = all_pairs(positions, adjacency)
-    return NavGraph(scan, [f"v{i}" for i in range(n)], positions, np.ones(n), np.ones(n, bool), adjacency, distances, next_hop)
+    return make_graph(positions, chain_edges(n), scan=scan, ids=[f"v{i}" for i in range(n)])
 
 
 class ConstantFeatures:

@@ -7,7 +7,9 @@ import math
 import networkx as nx
 import numpy as np
 
-from vnla_tools.io.connectivity import NavGraph, all_pairs
+from nav_helpers import chain_edges, make_graph
+
+from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.nav.teacher import teacher_trajectory_ordered
 
 EAST = math.pi / 2  # heading facing +x
@@ -16,12 +18,7 @@ EAST = math.pi / 2  # heading facing +x
 def line_graph(n: int, scan: str = "tiny", spacing: float = 2.0) -> NavGraph:
     """Viewpoints 0..n-1 on the x axis, ``spacing`` metres apart, each joined to its neighbours."""
     positions = np.array([[spacing * k, 0.0, 1.5] for k in range(n)])
-    adjacency = np.zeros((n, n), dtype=bool)
-    for k in range(n - 1):
-        adjacency[k, k + 1] = adjacency[k + 1, k] = True
-    distances, next_hop = all_pairs(positions, adjacency)
-    ids = [f"{scan}{k:04d}" for k in range(n)]
-    return NavGraph(scan, ids, positions, np.full(n, 1.5), np.ones(n, dtype=bool), adjacency, distances, next_hop)
+    return make_graph(positions, chain_edges(n), scan=scan, ids=[f"{scan}{k:04d}" for k in range(n)], height=1.5)
 
 
 def item(graph: NavGraph, path_id: int, start: int, goals: list[int], heading: float = EAST, region: int = 0,

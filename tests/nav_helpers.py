@@ -13,8 +13,8 @@ GOLDEN_TRACES = "mattersim_traces.jsonl"
 GOLDEN_TEACHER = "teacher_trajectories.jsonl"
 
 
-def make_graph(positions: list[tuple[float, float, float]], edges: list[tuple[int, int]], included=None, scan: str = "toy") -> NavGraph:
-    """A NavGraph from explicit positions and undirected edges (ids p0, p1, ...)."""
+def make_graph(positions, edges, included=None, scan: str = "toy", ids=None, height: float = 1.0) -> NavGraph:
+    """The tests' one graph builder: a NavGraph from positions and undirected edges (ids p0, p1, ... by default)."""
     pos = np.asarray(positions, dtype=np.float64)
     n = len(pos)
     inc = np.ones(n, dtype=bool) if included is None else np.asarray(included, dtype=bool)
@@ -23,7 +23,13 @@ def make_graph(positions: list[tuple[float, float, float]], edges: list[tuple[in
         adjacency[i, j] = adjacency[j, i] = True
     adjacency &= inc[:, None] & inc[None, :]
     distances, next_hop = all_pairs(pos, adjacency)
-    return NavGraph(scan, [f"p{i}" for i in range(n)], pos, np.ones(n), inc, adjacency, distances, next_hop)
+    names = [f"p{i}" for i in range(n)] if ids is None else list(ids)
+    return NavGraph(scan, names, pos, np.full(n, height), inc, adjacency, distances, next_hop)
+
+
+def chain_edges(n: int) -> list[tuple[int, int]]:
+    """Edges joining viewpoint k to k + 1."""
+    return [(k, k + 1) for k in range(n - 1)]
 
 
 def read_jsonl(path: Path) -> list[dict]:

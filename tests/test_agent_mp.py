@@ -12,6 +12,7 @@ from agent_world import TINY_CONFIG, make_tiny_root
 from vnla_tools.agent.config import load_config
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.evaluator import evaluate
+from vnla_tools.metrics import MetricOptions
 from vnla_tools.agent.multipriority import check_mp_tasks, file_task_kind, mp_task_file, ordered_completion
 from vnla_tools.agent.tasks import load_tasks
 from vnla_tools.errors import DataError
@@ -131,13 +132,20 @@ def test_task_files_vocabulary_and_config_checks(root, tmp_path):
             check_mp_tasks(bad)
 
 
+def test_ordered_completion_uses_the_metric_options_success_test():
+    dists = [[3.0, 2.0, 2.0, 5.0], [4.0, 3.0, 2.5, 2.0]]  # reaches subtask 1 at step 1, ends exactly at radius
+    assert ordered_completion(dists, MetricOptions(2.0)) == [1, 3]
+    assert ordered_completion(dists, MetricOptions(2.0, "<")) == [-1, -1]
+    assert ordered_completion(dists, MetricOptions(2.5, "<")) == [1, 3]
+
+
 def test_ordered_completion_agrees_with_metrics_progress(root, tmp_path):
     _, episodes = teacher_run(root, tmp_path, "explicit")
     rng = np.random.default_rng(0)
     rows = []
     for row in episodes.to_dict("records"):  # shuffle the distances so some subtasks are missed or out of order
         dists = [list(rng.permutation(np.asarray(d))) for d in row["goal_dists"]]
-        rows.append({**row, "goal_dists": dists, "subtask_completion": ordered_completion(dists, 2.0)})
+        rows.append({**row, "goal_dists": dists, "subtask_completion": ordered_completion(dists, MetricOptions(2.0))})
     frame = pd.DataFrame(rows)
     scored = per_episode(frame)
     done = frame["subtask_completion"].apply(lambda c: sum(1 for s in c if s >= 0) if c[0] >= 0 else 0)

@@ -195,6 +195,9 @@ def test_teacher_through_the_evaluator_succeeds_everywhere(tiny, tmp_path):
     assert walk["success_rate"] < 1.0
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["policy"] == "teacher" and set(saved["mean"]) >= {"success_rate", "oracle_rate", "room_success_rate", "nav_error", "length", "steps"}
+    strict, _ = evaluate(root, config, "test_seen", seeds=(123,), policy="teacher", out_dir=tmp_path / "s",
+                         time_budget="max", progress=False, comparison="<")
+    assert strict["comparison"] == "<" and saved["comparison"] == "<=" and strict["success_rate"] == 1.0  # d = 0 < r
 
 
 def test_model_evaluation_uses_the_run_and_respects_ask_budget(tiny, tmp_path):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.world_helpers import small_world
+from world_helpers import small_world
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.io.dataroot import DataRoot

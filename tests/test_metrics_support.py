@@ -9,19 +9,16 @@ import pandas as pd
 import pyarrow as pa
 
 from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
-from vnla_tools.io.connectivity import NavGraph, all_pairs
+from nav_helpers import chain_edges, make_graph
+
+from vnla_tools.io.connectivity import NavGraph
 
 
 def line_graph(n: int = 12, spacing: float = 1.0, scan: str = "line") -> NavGraph:
     """Viewpoints v0..v{n-1} on a straight corridor, ``spacing`` metres apart, edges between neighbours."""
     positions = np.zeros((n, 3))
     positions[:, 0] = np.arange(n) * spacing
-    adjacency = np.zeros((n, n), dtype=bool)
-    idx = np.arange(n - 1)
-    adjacency[idx, idx + 1] = adjacency[idx + 1, idx] = True
-    distances, next_hop = all_pairs(positions, adjacency)
-    ids = [f"v{i}" for i in range(n)]
-    return NavGraph(scan, ids, positions, np.full(n, 1.5), np.ones(n, bool), adjacency, distances, next_hop)
+    return make_graph(positions, chain_edges(n), scan=scan, ids=[f"v{i}" for i in range(n)], height=1.5)
 
 
 def ordered_reference(graph: NavGraph, start: str, goals: Sequence[Sequence[str]]) -> list[str]:

@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from cli import vnla
-from tests.world_helpers import small_world
+from world_helpers import small_world
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.io.dataroot import DataRoot

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.world_helpers import small_world
+from world_helpers import small_world
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import open_feature_store

@@ -64,8 +64,8 @@ def summarise(root: DataRoot, progress: bool = False) -> DataSummary:
         n_accepted += sum(1 for c in category if c >= 0 and int(cm[c]) in accepted)
     houses = pd.DataFrame([{"house files": n_houses, "regions": n_regions, "objects": n_objects,
                             "objects of accepted labels": n_accepted}])
-    rooms = pd.DataFrame([{"letter": l, "room": room_name(l) or "(not a goal room)", "regions": letters[l]}
-                          for l in region_letters() if letters[l]], columns=["letter", "room", "regions"])
+    rooms = pd.DataFrame([{"letter": c, "room": room_name(c) or "(not a goal room)", "regions": letters[c]}
+                          for c in region_letters() if letters[c]], columns=["letter", "room", "regions"])
 
     task_rows = []
     for path in tqdm(find_task_files(root), desc="task files", unit="file", file=sys.stderr, disable=not progress,

@@ -116,7 +116,7 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
         mp = config_name.startswith("cpu_mp_")
         iters = size.mp_train_iters if mp else size.train_iters
         every = max(1, iters // 3)  # three validations per run
-        overrides = {"n_iters": iters, "batch_size": size.batch_size, "log_every": every, "save_every": every,
+        overrides: dict[str, Any] = {"n_iters": iters, "batch_size": size.batch_size, "log_every": every, "save_every": every,
                      "val_max_tasks": size.val_max_tasks, "seed": seed + 1, "lr": size.lr}
         if mp and size.warm_start:
             overrides["init_from"] = str((runs / "baseline").resolve())

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import torch
@@ -51,6 +51,10 @@ def _pt_file(source: Path) -> Path:
 
 class ComModule(nn.Module):
     """Detection head (Output A) and fixed COM (Output B = A · M); see module docstring."""
+
+    matrix: torch.Tensor  # buffers
+    object_ids: torch.Tensor
+    object_columns: torch.Tensor
 
     def __init__(
         self,
@@ -237,7 +241,7 @@ def held_out_views(graphs: dict, scans: Sequence[str]) -> tuple[list[str], np.nd
     return names, np.concatenate(vps), np.concatenate(views)
 
 
-def detection_report(model: nn.Module | None, data: Any, scans: Sequence[str]) -> dict[str, Any]:
+def detection_report(model: nn.Module | None, data: Any, scans: Iterable[str]) -> dict[str, Any]:
     """``{"com_detection": detection_scores(...)}`` over every view of ``scans`` for a model with a COM
     module (``{}`` without one; an ``error`` entry when the store has no labels, e.g. real features)."""
     module = getattr(model, "extra_module", None)

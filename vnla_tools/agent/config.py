@@ -20,6 +20,7 @@ from vnla_tools.agent.multipriority import check_mp_tasks
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.jsonfile import read_json
+from vnla_tools.metrics import DEFAULT_RADIUS, MetricOptions
 from vnla_tools.nav.actions import END, FIRST_GOAL, FORWARD, IGNORE, START
 
 CONFIG_DIR = Path(data_specs.__file__).parent / "configs"
@@ -107,7 +108,7 @@ class EpisodeConfig:
     """Episode length, success radius, help budget and the advisor's and oracles' options."""
 
     max_episode_length: int = 25
-    success_radius: float = 2.0
+    success_radius: float = DEFAULT_RADIUS
     query_ratio: float = 0.4
     max_ask_budget: int = 20
     n_subgoal_steps: int = 4
@@ -259,6 +260,10 @@ class AgentConfig:
             out[key] = list(value) if isinstance(value, tuple) else value
         out["name"] = self.name
         return out
+
+    def scoring(self, comparison: str = MetricOptions.comparison) -> MetricOptions:
+        """The success test of this config's runs: ``success_radius`` with ``comparison``."""
+        return MetricOptions(radius=self.episode.success_radius, comparison=comparison)
 
     def replace(self, **values: Any) -> "AgentConfig":
         """A copy with the given flat keys changed (validated)."""

@@ -34,7 +34,7 @@ from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.tasks import parse_task_json, read_task_text
 from vnla_tools.io.connectivity import NavGraph
-from vnla_tools.metrics import check_trajectory_edges, jsonable, summarize, summarize_seeds
+from vnla_tools.metrics import MetricOptions, check_trajectory_edges, jsonable, summarize, summarize_seeds
 
 DEFAULT_SEEDS = (123, 435, 6757, 867, 983)
 
@@ -71,9 +71,11 @@ def episode_row(
     split: str,
     seed: int,
     policy: str,
+    scoring: MetricOptions,
 ) -> dict[str, Any]:
     """The EPISODE_SCHEMA row of one episode: ``traj`` holds viewpoint indices (start first);
-    ``record`` the ``actions``, ``ask_steps``, ``ask_reasons``, ``time_budget`` and ``ask_budget``."""
+    ``record`` the ``actions``, ``ask_steps``, ``ask_reasons``, ``time_budget`` and ``ask_budget``;
+    ``scoring`` decides ``subtask_completion``."""
     graph = data.graphs[task.scan]
     ids = graph.ids
     rooms, regions = data.rooms(task.scan)
@@ -111,12 +113,14 @@ def episode_row(
         "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
         "short_path_length": int(task.extra.get("short_path_length", -1)),
         "long_path_length": int(task.extra.get("long_path_length", -1)),
-        "subtask_completion": ordered_completion(goal_dists, data.config.episode.success_radius),
+        "subtask_completion": ordered_completion(goal_dists, scoring),
     }
 
 
-def episode_records(data: AgentData, batch: EpisodeBatch, recorded: int, split: str, seed: int, policy: str) -> list[dict[str, Any]]:
-    """EPISODE_SCHEMA rows of the first ``recorded`` episodes of a finished batch."""
+def episode_records(
+    data: AgentData, batch: EpisodeBatch, recorded: int, split: str, seed: int, policy: str, scoring: MetricOptions
+) -> list[dict[str, Any]]:
+    """EPISODE_SCHEMA rows of the first ``recorded`` episodes of a finished batch (``scoring``: subtask completion)."""
     return [
         episode_row(
             data,
@@ -132,6 +136,7 @@ def episode_records(data: AgentData, batch: EpisodeBatch, recorded: int, split: 
             split,
             seed,
             policy,
+            scoring,
         )
         for r in range(recorded)
     ]
@@ -148,8 +153,13 @@ def rollout_split(
     batch_size: int,
     budget_rule: str = "eval",
     progress: Callable[[int], None] | None = None,
+    scoring: MetricOptions | None = None,
 ) -> tuple[list[dict[str, Any]], float]:
-    """Roll every task out once with generators seeded by ``seed``; (episode rows, mean loss)."""
+    """Roll every task out once with generators seeded by ``seed``; (episode rows, mean loss).
+
+    ``scoring`` (default: the config's) decides the rows' ``subtask_completion``.
+    """
+    scoring = scoring or data.config.scoring()
     settings = EnvSettings.from_config(data.config)
     order_rng = np.random.default_rng([seed, 0])
     env_rng = np.random.default_rng(seed)
@@ -166,7 +176,7 @@ def rollout_split(
             result = rollout(batch, mode, gen, walk_rng)
         if result.loss is not None:
             losses.append(float(result.loss) / data.config.episode.max_episode_length)
-        rows.extend(episode_records(data, batch, recorded, split, seed, policy_name))
+        rows.extend(episode_records(data, batch, recorded, split, seed, policy_name, scoring))
         if progress is not None:
             progress(recorded)
     return rows, float(np.mean(losses)) if losses else float("nan")
@@ -184,17 +194,17 @@ def write_episodes(rows: list[dict[str, Any]], path: Path) -> None:
         pq.write_table(table, tmp)
 
 
-def score(rows: list[dict[str, Any]], radius: float) -> dict[str, Any]:
+def score(rows: list[dict[str, Any]], scoring: MetricOptions) -> dict[str, Any]:
     """Pooled metrics of some episode rows (metrics.summarize)."""
-    return summarize(episodes_frame(rows), radius=radius)
+    return summarize(episodes_frame(rows), radius=scoring.radius, comparison=scoring.comparison)
 
 
-def write_results(rows: list[dict[str, Any]], out_dir: Path, radius: float, info: dict[str, Any]) -> dict[str, Any]:
+def write_results(rows: list[dict[str, Any]], out_dir: Path, scoring: MetricOptions, info: dict[str, Any]) -> dict[str, Any]:
     """``episodes.parquet`` + ``metrics.json`` in ``out_dir``: the spec's metric names at the top level
     (mean over seeds), and ``per_seed``, ``mean``, ``std`` and ``sem195`` (1.95·SEM) dicts."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_episodes(rows, out_dir / "episodes.parquet")
-    metrics = summarize_seeds(episodes_frame(rows), radius=radius)
+    metrics = summarize_seeds(episodes_frame(rows), radius=scoring.radius, comparison=scoring.comparison)
     metrics.update(metrics["mean"])  # top level: the mean over seeds of every metric
     metrics.update(info)
     metrics = jsonable(metrics)
@@ -226,12 +236,17 @@ def evaluate(
     device: str = "cpu",
     time_budget: str = "eval",
     progress: bool = True,
+    comparison: str = MetricOptions.comparison,
 ) -> tuple[dict[str, Any], Path]:
-    """Roll ``policy`` out on ``split`` (or ``tasks_file``) once per seed; write episodes.parquet and metrics.json."""
+    """Roll ``policy`` out on ``split`` (or ``tasks_file``) once per seed; write episodes.parquet and metrics.json.
+
+    Success is ``distance <= success_radius`` (``comparison`` ``<``: strictly within, R2R's test).
+    """
     from tqdm import tqdm
 
     if policy not in NAV_POLICIES:
         raise DataError(f"unknown policy '{policy}' (expected {', '.join(NAV_POLICIES)})", field="policy")
+    scoring = config.scoring(comparison)
     ask_policy = ask_policy or ("learned" if policy == "model" else "none")
     if ask_policy not in ASK_POLICIES:
         raise DataError(f"unknown ask policy '{ask_policy}' (expected {', '.join(ASK_POLICIES)})", field="ask_policy")
@@ -265,12 +280,14 @@ def evaluate(
     bar = tqdm(total=len(tasks) * len(seeds), desc=f"evaluate {split}", disable=not progress, dynamic_ncols=True)
     start = time.perf_counter()
     for seed in seeds:
-        seed_rows, _ = rollout_split(data, rollout, tasks, split, int(seed), mode, name, config.training.batch_size, time_budget, bar.update)
+        seed_rows, _ = rollout_split(
+            data, rollout, tasks, split, int(seed), mode, name, config.training.batch_size, time_budget, bar.update, scoring
+        )
         rows.extend(seed_rows)
     bar.close()
     check_trajectory_edges(episodes_frame(rows), data.graphs)  # every recorded step must be a graph edge
     info["wall_s"] = round(time.perf_counter() - start, 3)
-    metrics = write_results(rows, Path(out_dir), config.episode.success_radius, info)
+    metrics = write_results(rows, Path(out_dir), scoring, info)
     return metrics, Path(out_dir)
 
 

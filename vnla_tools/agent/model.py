@@ -15,6 +15,7 @@ not detached, so the ask loss reaches the decoder through it — then Linear(hid
 from __future__ import annotations
 
 import math
+from typing import cast
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -187,7 +188,7 @@ class VNLAModel(nn.Module):
         with torch.set_grad_enabled(graph):
             parts = [self.nav_embedding(prev_action), self.ask_embedding(ask), feature]
             if self.extra_input_size:
-                parts.append(self.extra_module(feature) if extra is None else extra)
+                parts.append(cast(nn.Module, self.extra_module)(feature) if extra is None else extra)
             x = self.drop(torch.cat(parts, dim=1))
             h1, c1 = self.lstm(x, (h, c))
             o = self.drop(h1)

@@ -25,7 +25,7 @@ import numpy as np
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.tasks import resolve_task_file
-from vnla_tools.metrics import ordered_completion_steps
+from vnla_tools.metrics import MetricOptions, ordered_completion_steps
 
 MP_TOKENS = ("first", "then")
 _MP_FOLDER = re.compile(r"^(explicit|implicit|noroom)(_([3-9]|[1-9][0-9]+))?$")
@@ -73,13 +73,13 @@ def selection_score(metrics: dict[str, Any]) -> float:
     return float("nan")
 
 
-def ordered_completion(goal_dists: Sequence[Sequence[float]], radius: float) -> list[int]:
+def ordered_completion(goal_dists: Sequence[Sequence[float]], scoring: MetricOptions) -> list[int]:
     """Step at which each subtask was completed in priority order, -1 where it was not.
 
     ``goal_dists`` [S][T+1]: distance from p_t to subtask s's nearest goal. The rule is the
     metrics' ``progress`` rule, :func:`vnla_tools.metrics.ordered_completion_steps`.
     """
-    done = ordered_completion_steps(np.asarray(goal_dists, dtype=np.float64) <= radius)
+    done = ordered_completion_steps(scoring.within(np.asarray(goal_dists, dtype=np.float64)))
     return done + [-1] * (len(goal_dists) - len(done))
 
 

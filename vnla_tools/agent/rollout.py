@@ -8,7 +8,7 @@ followed by exactly one backward.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 import torch
@@ -81,10 +81,17 @@ class Rollout(nn.Module):
     def device(self) -> torch.device:
         return next(self.model.parameters()).device if self.model is not None else torch.device("cpu")
 
+    @property
+    def _model(self) -> VNLAModel:
+        """The model, for the code paths of the model policy (which requires one)."""
+        if self.model is None:
+            raise DataError("the model policy needs a model", field="policy")
+        return self.model
+
     def _encode(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         ids, lengths = self.vocab.encode(texts, self.max_input_length)
         dev = self.device
-        return self.model.encode(torch.from_numpy(ids).to(dev), torch.from_numpy(lengths))
+        return self._model.encode(torch.from_numpy(ids).to(dev), torch.from_numpy(lengths))
 
     def _reencode(self, ctx: torch.Tensor, mask: torch.Tensor, batch: EpisodeBatch, rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Re-encode only ``rows`` (their instruction changed); widen the context if needed."""
@@ -112,14 +119,15 @@ class Rollout(nn.Module):
             batch.draw_random_asks()
         b = batch.size
         dev = self.device
-        total = None
+        total: torch.Tensor | None = None
         nav_sum = ask_sum = 0.0
         if use_model:
+            model = self._model
             ctx, mask = self._encode(batch.instructions)
-            h = torch.zeros(b, self.model.hidden_size, device=dev)
+            h = torch.zeros(b, model.hidden_size, device=dev)
             c = torch.zeros_like(h)
-            cov = torch.zeros(b, ctx.shape[1], self.model.coverage_size, device=dev)
-        prev_action = np.full(b, START, dtype=np.int64)
+            cov = torch.zeros(b, ctx.shape[1], model.coverage_size, device=dev)
+        prev_action: np.ndarray = np.full(b, START, dtype=np.int64)
         prev_ask = np.full(b, ASK_START, dtype=np.int64)
         steps = 0
         while not batch.done:
@@ -131,7 +139,7 @@ class Rollout(nn.Module):
                 a_in = torch.from_numpy(prev_action).to(dev)
                 budget = torch.from_numpy(np.clip(batch.queries_unused, 0, None)).to(dev)
                 allowed_t = torch.from_numpy(nav_allowed).to(dev)
-                out1 = self.model.decode(a_in, torch.from_numpy(prev_ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t, budget=budget)
+                out1 = model.decode(a_in, torch.from_numpy(prev_ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t, budget=budget)
                 nav_dist = out1.nav_softmax.detach().float().cpu().numpy()
                 own = None
             else:
@@ -146,19 +154,19 @@ class Rollout(nn.Module):
                         ctx, mask = self._encode(batch.instructions)
                     else:
                         ctx, mask = self._reencode(ctx, mask, batch, changed)
-                    cov = torch.zeros(b, ctx.shape[1], self.model.coverage_size, device=dev)
-                out2 = self.model.decode(a_in, torch.from_numpy(ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t)
-                h, c, cov = out2.h, out2.c, out2.cov
+                    cov = torch.zeros(b, ctx.shape[1], model.coverage_size, device=dev)
+                out2 = model.decode(a_in, torch.from_numpy(ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t)
+                h, c, cov = out2.h, out2.c, cast(torch.Tensor, out2.cov)  # pass 2 has it
                 if mode.compute_loss:
                     nav_t = torch.from_numpy(self.to_class[targets]).to(dev)
                     step_loss = _masked_ce(out2.nav_logits, nav_t)
                     nav_sum += float(step_loss.detach())
                     if mode.ask_policy == "learned":
                         ask_t = torch.from_numpy(np.where(ask_target == ASK_IGNORE, -1, ask_target)).to(dev)
-                        ask_loss = _masked_ce(ask_loss_scores(out1.ask_logits, self.ask_loss_on_probabilities), ask_t)
+                        ask_loss = _masked_ce(ask_loss_scores(cast(torch.Tensor, out1.ask_logits), self.ask_loss_on_probabilities), ask_t)
                         ask_sum += float(ask_loss.detach())
                         step_loss = step_loss + ask_loss
-                    aux = getattr(self.model.extra_module, "auxiliary_loss", None)  # COM detection loss (com_module)
+                    aux = getattr(model.extra_module, "auxiliary_loss", None)  # COM detection loss (com_module)
                     aux_loss = aux(batch, feat) if aux is not None else None
                     if aux_loss is not None:
                         step_loss = step_loss + aux_loss
@@ -178,7 +186,7 @@ class Rollout(nn.Module):
         """The ask actions of a step (``<ignore>`` for ended episodes, never ``ask`` without budget)."""
         policy = mode.ask_policy
         if policy == "learned":
-            ask = target.copy() if mode.train_conditions else logits.argmax(dim=1).cpu().numpy()
+            ask = target.copy() if mode.train_conditions else cast(torch.Tensor, logits).argmax(dim=1).cpu().numpy()
         elif policy == "teacher":
             ask = target.copy()
         elif policy == "none":
@@ -201,7 +209,7 @@ class Rollout(nn.Module):
         elif mode.train_conditions and mode.nav_feedback == "sample":
             cls = torch.multinomial(soft.detach().float().cpu(), 1, generator=generator).squeeze(1).numpy()
         elif mode.train_conditions and mode.nav_feedback == "teacher":
-            return np.where(targets == IGNORE, END, targets)
+            return np.where(targets == IGNORE, END, cast(np.ndarray, targets))
         else:
             cls = logits.argmax(dim=1).cpu().numpy()
         return self.nav_classes[cls]
@@ -210,7 +218,7 @@ class Rollout(nn.Module):
         self, batch: EpisodeBatch, policy: str, targets: np.ndarray | None, allowed: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
         if policy == "teacher":
-            return np.where((targets == IGNORE) & batch.ended, END, targets)
+            return np.where((targets == IGNORE) & batch.ended, END, cast(np.ndarray, targets))
         moves = allowed[:, self.to_class[self.walk_classes]]
         pick = (rng.random((batch.size, 1)) * moves.sum(axis=1, keepdims=True)).astype(np.int64)
         col = (np.cumsum(moves, axis=1) <= pick).sum(axis=1)

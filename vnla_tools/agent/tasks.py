@@ -94,11 +94,12 @@ def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> l
         lengths = tuple(len(t) for t in item.get("trajectories", []))
         if "first_goal_viewpoints" in item:
             ttype = _task_type(item, kind)
+            key: tuple[str, ...]
             if ttype != "noroom_mp":
                 key = (item["start_region_name"], item["first_end_region_name"], item["second_end_region_name"])
             else:
                 key = (item["start_region_name"], item["first_object_name"], item["second_object_name"])
-            extra = {k: item[k] for k in ("short_path_length", "long_path_length") if k in item}
+            extra: dict[str, Any] = {k: item[k] for k in ("short_path_length", "long_path_length") if k in item}
             goal_sets = (tuple(item["first_goal_viewpoints"]), tuple(item["second_goal_viewpoints"]))
             out.append(transformed_task(item, goal_sets, lengths, key, ttype, extra))
             continue

@@ -43,6 +43,7 @@ from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
 from vnla_tools.agent.interrupt import StopRequest, stop_on_signals
 from vnla_tools.agent.warm_start import warm_start
 from vnla_tools.errors import DataError, Interrupted
+from vnla_tools.metrics import MetricOptions
 from vnla_tools.io.atomic import write_json, write_text
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.outputs import check_output_dir
@@ -169,6 +170,7 @@ class Trainer:
         ask = "learned" if config.asking.ask_baseline == "teacher" else config.asking.ask_baseline
         self.train_mode = RolloutMode("model", ask, train_conditions=True, nav_feedback=config.training.nav_feedback, compute_loss=True)
         self.manifest: dict[str, Any] = {}
+        self.scoring = config.scoring()
 
     def lr_at(self, iteration: int) -> float:
         c = self.config
@@ -200,10 +202,10 @@ class Trainer:
             "loss": float(result.loss.detach()) / length,
             "nav_loss": result.nav_loss / length,
             "ask_loss": result.ask_loss / length,
-            "success": float(final_success(batch, self.config.episode.success_radius).mean()),
+            "success": float(final_success(batch, self.scoring).mean()),
         }
 
-    def validate(self, split: str) -> dict[str, float]:
+    def validate(self, split: str) -> dict[str, Any]:
         """Pass (i) training conditions (loss) and pass (ii) test conditions (scored) on ``split``."""
         tasks = self.data.tasks(split)
         cap = self.config.training.val_max_tasks
@@ -217,7 +219,7 @@ class Trainer:
             self.model.eval()
             ask = self.train_mode.ask_policy
             rows, _ = rollout_split(self.data, self.rollout, tasks, split, seed, RolloutMode("model", ask), "model", bs)
-        metrics = score(rows, self.config.episode.success_radius)
+        metrics = score(rows, self.scoring)
         asks = np.mean([len(r["ask_steps"]) for r in rows])
         nav_error = metrics.get("nav_error", metrics.get("second_nav_error"))  # MP: error at the last subtask
         return {"loss": loss, "success": selection_score(metrics), "oracle": metrics.get("oracle_rate"), "nav_error": nav_error, "asks": float(asks), "num": len(rows)}
@@ -248,14 +250,14 @@ class Trainer:
             self.order.load(state["order"])
 
 
-def final_success(batch: EpisodeBatch, radius: float) -> np.ndarray:
-    """Per episode: final recorded viewpoint within ``radius`` of a goal of its last subtask, all subtasks reached."""
+def final_success(batch: EpisodeBatch, scoring: MetricOptions) -> np.ndarray:
+    """Per episode: final recorded viewpoint within the success radius of a goal of its last subtask, all subtasks reached."""
     last = np.array([t[-1] for t in batch.trajectory])
     t = batch.sim.tables
     base = t.pair_base[t.scan_offset[batch.sim.scan_ix] + last]
     goals = batch.goals[batch.rows, batch.n_subtasks - 1]
     dist = np.where(goals >= 0, t.distances_flat[base[:, None] + np.maximum(goals, 0)], np.inf).min(axis=1)
-    return (dist <= radius) & (batch.subtask == batch.n_subtasks - 1)
+    return scoring.within(dist) & (batch.subtask == batch.n_subtasks - 1)
 
 
 def _csv_rows(path: Path) -> list[dict[str, str]]:

@@ -47,12 +47,12 @@ class HouseViewLabels:
 
     def labels_in_view(self, scans: Sequence[str], viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
         """bool [B, 289]: accepted labels with an object centre in each view's frustum and range."""
-        scans = np.asarray(scans, dtype=object).reshape(-1)
+        scan_of = np.asarray(scans, dtype=object).reshape(-1)
         vp = np.asarray(viewpoint_ix, dtype=np.int64).reshape(-1)
         view = np.asarray(view_index, dtype=np.int64).reshape(-1)
         out = np.zeros((len(vp), self.n_labels), dtype=bool)
-        for scan in np.unique(scans):
-            rows = np.flatnonzero(scans == scan)
+        for scan in np.unique(scan_of):
+            rows = np.flatnonzero(scan_of == scan)
             centres, label = self.objects(str(scan))
             if not len(label):
                 continue

@@ -43,7 +43,7 @@ class NavGraph:
     @property
     def is_node(self) -> np.ndarray:
         """Viewpoints with at least one edge (the graph's nodes)."""
-        return self.adjacency.any(axis=1)
+        return np.asarray(self.adjacency.any(axis=1))
 
     @property
     def edges(self) -> np.ndarray:

@@ -137,7 +137,7 @@ def write_synthetic_store(
         pointers.append(ptr[:-1] + nnz)
         total += count * NUM_VIEWS
         nnz += int(ptr[-1])
-    arrays = {
+    arrays: dict[str, np.ndarray] = {
         "view_indptr": np.concatenate(pointers + [np.array([nnz])]).astype(np.int64),
         "view_labels": np.concatenate(labels).astype(np.uint16),
         "view_weights": np.concatenate(weights).astype(np.float16),

@@ -44,6 +44,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -174,23 +175,26 @@ def _normalise(table: str, frame: pd.DataFrame | None) -> pd.DataFrame:
     return _add_derived(table, result)
 
 
+Bbox = tuple[float, float, float, float, float, float]  # xlo ylo zlo xhi yhi zhi
+
+
 @dataclass
 class House:
     """One parsed ``.house`` file; tables are normalised on construction (see module docstring)."""
 
     name: str
     label: str = ""
-    bbox: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    levels: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    regions: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    portals: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    surfaces: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    vertices: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    panoramas: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    images: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    categories: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    objects: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
-    segments: pd.DataFrame = field(default=None, repr=False)  # type: ignore[assignment]
+    bbox: Bbox = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    levels: pd.DataFrame = field(default=None, repr=False)
+    regions: pd.DataFrame = field(default=None, repr=False)
+    portals: pd.DataFrame = field(default=None, repr=False)
+    surfaces: pd.DataFrame = field(default=None, repr=False)
+    vertices: pd.DataFrame = field(default=None, repr=False)
+    panoramas: pd.DataFrame = field(default=None, repr=False)
+    images: pd.DataFrame = field(default=None, repr=False)
+    categories: pd.DataFrame = field(default=None, repr=False)
+    objects: pd.DataFrame = field(default=None, repr=False)
+    segments: pd.DataFrame = field(default=None, repr=False)
     version: str = "1.1"
 
     def __post_init__(self) -> None:
@@ -223,10 +227,10 @@ def _parse_number(token: str, kind: str) -> float | int:
         if not _INT64[0] <= value < _INT64[1]:
             raise ValueError(token)
         return value
-    value = float(token)
-    if not np.isfinite(value):
+    number = float(token)
+    if not np.isfinite(number):
         raise ValueError(token)
-    return value
+    return number
 
 
 def _text(token: str, kind: str) -> str:
@@ -396,7 +400,8 @@ def read_house(path: str | Path) -> House:
                            f"do not match the file", number, "H")
     _check_rows(reader, tables, first_line)
     house = House.__new__(House)
-    house.name, house.label, house.bbox, house.version = head["name"], head["label"], head["bbox"], version
+    house.name, house.label, house.bbox = str(head["name"]), str(head["label"]), cast(Bbox, head["bbox"])
+    house.version = version
     for table, frame in tables.items():
         setattr(house, table, frame)
     return house

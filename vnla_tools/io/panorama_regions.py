@@ -89,7 +89,7 @@ def panorama_to_region_index(root: DataRoot | str | Path, scan: str) -> dict[str
 
 def panorama_to_region_text(table: pd.DataFrame) -> str:
     """The text of ``panorama_to_region.txt`` for a mapping table."""
-    return "".join(f"{int(p)} {v} {int(r)} {l}\n" for p, v, r, l in
+    return "".join(f"{int(p)} {v} {int(r)} {label}\n" for p, v, r, label in
                    zip(table["panorama_index"], table["viewpoint"], table["region_index"], table["label"]))
 
 

@@ -32,6 +32,11 @@ _TYPES: dict[str, Check] = {
 _GROUP_OF_TYPE = {"object": "object", "array": "array", "string": "string", "integer": "number", "number": "number"}
 
 
+def _guarded(is_type: Check, inner: Check) -> Check:
+    """``inner`` applied only to values of the type ``is_type`` accepts (others pass)."""
+    return lambda x: not is_type(x) or inner(x)
+
+
 def _all_of(checks: list[Check]) -> Check:
     if len(checks) == 1:
         return checks[0]
@@ -91,5 +96,5 @@ def compile_schema(schema: dict[str, Any]) -> Check:
     for name, group in by_type.items():
         if group:
             inner, is_type = _all_of(group), _TYPES[name]
-            guarded.append(lambda x, inner=inner, is_type=is_type: not is_type(x) or inner(x))
+            guarded.append(_guarded(is_type, inner))
     return _all_of(guarded) if guarded else (lambda x: True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -36,7 +36,7 @@ class FieldAgreement:
     total: int = 0
     max_error: float = 0.0
 
-    def add(self, ok: bool | np.ndarray, error: float | np.ndarray | None = None) -> None:
+    def add(self, ok: bool | np.ndarray | Sequence[bool], error: float | np.ndarray | None = None) -> None:
         ok = np.asarray(ok, dtype=bool)
         self.agree += int(ok.sum())
         self.total += int(ok.size)

@@ -312,7 +312,7 @@ class BatchSimulator:
         self._target_row = row * self.tables.K
         self.view_index = view_index
         self._count_u = self._view_count_u[row]
-        self._record = None
+        self._record: np.ndarray | None = None
 
     def _records(self) -> np.ndarray:
         """The navigable records of the current rows, ``record_dtype(K)`` (gathered once per step)."""

@@ -28,7 +28,8 @@ from vnla_tools.dataroot import run_data_root
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.metrics import (
-    DEFAULT_RADIUS,
+    COMPARISONS,
+    MetricOptions,
     ask_reason_breakdown,
     help_histogram,
     jsonable,
@@ -95,15 +96,17 @@ def _data_root(run: Run, data: Path | None) -> DataRoot | None:
     return run_data_root(data, [c for p in named for c in (p, run.path / p)])
 
 
-def _scoring(run: Run, radius: float | None, comparison: str | None) -> tuple[float, str]:
+def _scoring(run: Run, radius: float | None, comparison: str | None) -> MetricOptions:
+    """The given radius / comparison, else what the run's evaluation recorded, else the defaults."""
     recorded = run.recorded_metrics()
     if radius is None:
         radius = next((float(m["radius"]) for m in recorded if isinstance(m.get("radius"), (int, float))), None)
     if radius is None and isinstance(run.config.get("success_radius"), (int, float)):
         radius = float(run.config["success_radius"])
     if comparison is None:
-        comparison = next((m["comparison"] for m in recorded if m.get("comparison") in ("<=", "<")), "<=")
-    return (DEFAULT_RADIUS if radius is None else radius), comparison
+        comparison = next((m["comparison"] for m in recorded if m.get("comparison") in COMPARISONS), None)
+    default = MetricOptions()
+    return MetricOptions(default.radius if radius is None else radius, comparison or default.comparison)
 
 
 def _com_source(run: Run, root: DataRoot | None) -> Path | None:
@@ -139,7 +142,8 @@ def _report_run(
     written: list[Path],
     first_group: bool = True,
 ) -> RunReport:
-    radius, comparison = _scoring(run, radius, comparison)
+    scoring = _scoring(run, radius, comparison)
+    radius, comparison = scoring.radius, scoring.comparison
     root = _data_root(run, data)
     graphs: dict[str, NavGraph] | None = None
     notes: list[str] = []

@@ -179,8 +179,8 @@ def plot_episode_map(
         handles.append(Line2D([], [], ls="", marker="*", ms=15, color=GOAL_COLOURS[k % len(GOAL_COLOURS)],
                               mec="black", label=which))
     first = fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.0, 0.93), fontsize=8, title="episode")
-    room_handles = [Line2D([], [], ls="", marker="o", ms=8, color=letter_colour[l], mec="#555555",
-                           label=f"{l}: {names.get(l, '?')}") for l in letters]
+    room_handles = [Line2D([], [], ls="", marker="o", ms=8, color=letter_colour[c], mec="#555555",
+                           label=f"{c}: {names.get(c, '?')}") for c in letters]
     if room_handles:
         fig.legend(handles=room_handles, loc="lower left", bbox_to_anchor=(1.0, 0.02), fontsize=7,
                    title="room type", ncol=1 if len(room_handles) <= 14 else 2)

@@ -148,7 +148,8 @@ def original_table(
     check_cells(cells)
     columns = ORIGINAL_COLUMNS[task_type]
     splits = sorted({s for _, by_split in models for s in by_split}, key=split_order)
-    sections, records = [], []
+    sections: list[tuple[str | None, list[list[str]]]] = []
+    records: list[dict[str, Any]] = []
     for split in splits:
         rows = []
         for label, by_split in models:

@@ -8,14 +8,16 @@ import random
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, TypeVar
 
 import numpy as np
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import NavGraph
-from vnla_tools.tasks.mp_json import Trajectory
+from vnla_tools.io.task_writer import Trajectory
 from vnla_tools.tasks.mp_legs import INCOMPLETE, HouseLegs, hop_counts
+
+T = TypeVar("T")
 
 # Filter reasons, in the order the generators test them. Counts are per rejected candidate
 # (the first failing check of its first failing goal combination).
@@ -252,7 +254,7 @@ def item_rng(seed: int, scope: str, scan: str, position: int) -> random.Random:
     return random.Random(f"{seed}/{scope}/{scan}/{position}")
 
 
-def shuffled(tasks: list[dict], seed: int, scope: str) -> list[dict]:
+def shuffled(tasks: list[T], seed: int, scope: str) -> list[T]:
     """Seeded global shuffle of the concatenated houses (the code's shuffle was unseeded)."""
     rng = random.Random(f"{seed}/{scope}/shuffle")
     order = list(range(len(tasks)))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 import random
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -60,13 +60,13 @@ def candidate_chunks(n_items: int, params: ExplicitParams, seed: str) -> Iterato
         return
     seen: set[int] = set()
     while len(seen) < total:
-        block = []
-        while len(block) < params.chunk and len(seen) < total:
+        picked: list[int] = []
+        while len(picked) < params.chunk and len(seen) < total:
             flat = rng.randrange(total)
             if flat not in seen:
                 seen.add(flat)
-                block.append(flat)
-        yield _decode_tuples(np.array(block, dtype=np.int64), n_items, n_sub)
+                picked.append(flat)
+        yield _decode_tuples(np.array(picked, dtype=np.int64), n_items, n_sub)
 
 
 def _decode_tuples(flat: np.ndarray, n_items: int, n_sub: int) -> np.ndarray:
@@ -143,7 +143,7 @@ def explicit_task(ctx: HouseContext, members: list[SourceItem]) -> dict:
 def subtask_fields(graph, members: list[SourceItem]) -> dict:
     """Goal/region/object keys: formats.md §5 names for two subtasks, ``*_per_subtask`` lists for more."""
     if len(members) == 2:
-        out = {}
+        out: dict[str, Any] = {}
         for ordinal, m in zip(ORDINALS, members):
             out[f"{ordinal}_goal_viewpoints"] = [graph.ids[g] for g in m.goals]
             out[f"{ordinal}_end_region_name"] = m.end_region_name

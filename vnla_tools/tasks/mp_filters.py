@@ -140,7 +140,7 @@ def file_violations(path: Path, task_type: str, n_subtasks: int, window: Window,
             else:
                 problem = f"unknown scan '{scan}'"
         if problem is None:
-            graph = graphs[scan]
+            graph = graphs[str(scan)]
             ids = [task["start_viewpoint"], *_all_goals(task, n_subtasks)]
             missing = [vp for vp in ids if vp not in graph.index]
             if missing:
@@ -148,7 +148,7 @@ def file_violations(path: Path, task_type: str, n_subtasks: int, window: Window,
         if problem is not None:
             found.append((index, problem))
             continue
-        by_scan.setdefault(scan, []).append((index, task_episodes(task, task_type, n_subtasks)))
+        by_scan.setdefault(str(scan), []).append((index, task_episodes(task, task_type, n_subtasks)))
     ids = [task.get("instr_id") for task in items if isinstance(task, dict)]
     if len(set(ids)) != len(ids):
         found.append((0, "instr_id values are not unique"))

@@ -72,7 +72,7 @@ def source_row(kind: str, split: str, items: Sequence[dict]) -> dict:
 
 def stats_rows(unit: UnitStats, per_split: Mapping[str, SplitSummary]) -> list[dict]:
     """One row per output split of a unit."""
-    removed = {}
+    removed: dict[str, int] = {}
     for outcome in unit.outcomes:
         for reason, n in outcome.removed.items():
             removed[reason] = removed.get(reason, 0) + n

@@ -31,7 +31,7 @@ from vnla_tools.io.tasks import check_viewpoints, detect_task_format, parse_task
 from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, shuffled, window_for
 from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house, explicit_tasks
 from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house, implicit_tasks
-from vnla_tools.tasks.mp_json import TaskEncoder, item_text, write_task_texts
+from vnla_tools.io.task_writer import TaskEncoder, item_text, write_task_texts
 from vnla_tools.tasks.mp_stats import SplitSummary, UnitStats, source_row, stats_csv, stats_rows
 
 MP_TYPES = ("explicit", "implicit", "noroom")
@@ -174,8 +174,8 @@ def _house_job(args: tuple[House, MpOptions, str]) -> HouseOutcome:
     house, options, scope = args
     if options.task_type == "implicit":
         window = window_for("implicit", 2, options.window_counts_final_stop, options.window)
-        params = ImplicitParams(cap=options.cap, window=window, dedupe=options.dedupe)
-        return implicit_house(house, params, options.seed, scope)
+        implicit = ImplicitParams(cap=options.cap, window=window, dedupe=options.dedupe)
+        return implicit_house(house, implicit, options.seed, scope)
     window = window_for("explicit", options.n_subtasks, options.window_counts_final_stop, options.window)
     params = ExplicitParams(options.n_subtasks, options.cap, window, options.pairing, options.max_candidates)
     return explicit_house(house, params, f"{options.seed}/{scope}/{house.scan}")

@@ -278,7 +278,7 @@ def teacher_rollouts(
         acts = next_actions(sim, goal_column[rows])
         sim.make_actions(acts)
         actions[rows, t] = acts
-        stop = ~acts.any(axis=1)
+        stop = np.asarray(~acts.any(axis=1))
         lengths[rows[stop]] = t + 1
         if stop.any():
             sim = sim.select(~stop)
@@ -311,8 +311,8 @@ def _fill_chunk(
         target = targets[t]
         episodes = range(first[c], first[c] + goal_counts[c])
         pairs = {(s, int(g)) for g in target.goals}
-        filler.offer(pairs, lambda: _item(layout, graph, target, s, h,
-                                          [actions[e, : lengths[e]].tolist() for e in episodes]))
+        filler.offer(pairs, lambda: _item(layout, graph, target, s, h,  # noqa: B023 - offer() calls it at once
+                                          [actions[e, : lengths[e]].tolist() for e in episodes]))  # noqa: B023
 
 
 def house_jobs(

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import json
 
 import numpy as np
 import pandas as pd
 
-from vnla_tools.io.house import House
+from vnla_tools.io.house import Bbox, House
 from vnla_tools.io.labels import object_table
 from vnla_tools.world.layout import Layout
 from vnla_tools.world.objects import Objects
@@ -121,6 +123,6 @@ def house_tables(scan: str, layout: Layout, viewpoints: Viewpoints, objects: Obj
     zlo, zhi = layout.level_z.min(), layout.level_z.max() + layout.level_height
     bbox = (*layout.room_box[:, :2].min(axis=0), zlo, *layout.room_box[:, 2:].max(axis=0), zhi)
     return House(
-        name=scan, label="", bbox=tuple(float(v) for v in r(bbox)), levels=levels, regions=regions,
+        name=scan, label="", bbox=cast(Bbox, tuple(float(v) for v in r(bbox))), levels=levels, regions=regions,
         portals=portals, panoramas=panoramas, categories=categories.reset_index(drop=True), objects=objects_frame,
     )

@@ -87,15 +87,16 @@ def squarify(box: tuple[float, float, float, float], areas: list[float]) -> list
     xlo, ylo, xhi, yhi = box
     w, d = xhi - xlo, yhi - ylo
     cum = np.cumsum(areas)
-    best = None
+    best: tuple[float, int, int, float] | None = None
     for k in range(1, len(areas)):
         frac = cum[k - 1] / cum[-1]
         for axis in (0, 1):
             first = (frac * w, d) if axis == 0 else (w, frac * d)
             second = ((1 - frac) * w, d) if axis == 0 else (w, (1 - frac) * d)
-            score = max(_strip_aspect(*first, k), _strip_aspect(*second, len(areas) - k))
+            score = max(_strip_aspect(first[0], first[1], k), _strip_aspect(second[0], second[1], len(areas) - k))
             if best is None or score < best[0] - 1e-12:
                 best = (score, k, axis, frac)
+    assert best is not None, "a split needs two or more areas"
     _, k, axis, frac = best
     span = w if axis == 0 else d
     if span >= 2 * MIN_ROOM_SIDE_M:  # no sliver rooms: a part is at least MIN_ROOM_SIDE_M thick

@@ -174,7 +174,8 @@ def place_viewpoints(rng: np.random.Generator, layout: Layout, house: dict) -> V
     n = len(xy)
     region = direct[:, 0].copy()
     level = layout.room_level[region]
-    cam = rng.uniform(*house["camera_height_m"], size=n)
+    cam_lo, cam_hi = house["camera_height_m"]
+    cam = rng.uniform(cam_lo, cam_hi, size=n)
     z = layout.level_z[level] + cam
     z[mids] += layout.level_height / 2
     positions = np.round(np.column_stack([xy, z]), 6)

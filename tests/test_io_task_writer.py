@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vnla_tools.io.atomic import dumps_json
-from vnla_tools.tasks.mp_json import TaskEncoder, dumps_tasks, item_text, write_task_texts
+from vnla_tools.io.task_writer import TaskEncoder, dumps_tasks, item_text, write_task_texts
 
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-5, 40), st.floats(allow_nan=False, allow_infinity=False),
                     st.text(max_size=6))
@@ -36,7 +36,7 @@ def test_streamed_task_lists_number_instr_id(items):
 
 
 def test_trajectories_built_from_shared_legs_encode_like_lists():
-    from vnla_tools.tasks.mp_json import Trajectory
+    from vnla_tools.io.task_writer import Trajectory
 
     a, b = [[0, 1, 0], [1, 0, 0], [0, 0, 0]], [[2, 0, 0], [0, 0, 0]]
     items = [{"trajectories": [Trajectory([a, b]), Trajectory([b, a])]}, {"trajectories": [Trajectory([b])], "x": [[1.0, 0, 0]]}]
