@@ -253,12 +253,11 @@ def _mutate(value, data):
 def test_fast_checker_agrees_with_jsonschema(graphs, data, kind):
     import jsonschema
 
-    from vnla_tools.io.schema_check import compile_schema
-    from vnla_tools.io.tasks import _item_schema
+    from vnla_tools.io.tasks import _item_schema, item_is_valid
 
     graph = graphs[SCAN]
     base = {"original": original_item, "transformed": lambda g: transform_original(original_item(g)),
             "multipriority": lambda g: mp_item(g, implicit=True), "multipriority_n": mp_n_item}[kind](graph)
     item = _mutate(copy.deepcopy(base), data)
     schema = _item_schema(kind)
-    assert compile_schema(schema)(item) == jsonschema.Draft7Validator(schema).is_valid(item)
+    assert item_is_valid(kind, item) == jsonschema.Draft7Validator(schema).is_valid(item)

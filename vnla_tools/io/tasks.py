@@ -1,4 +1,4 @@
-"""Task JSON files: original AskNav/NoRoom, transformed original, multi-priority (formats.md §4-5).
+"""Task JSON files: original AskNav/NoRoom, transformed original, multi-priority (docs/reference/formats.md §4-5).
 
 Three formats, each with a JSON Schema in ``data_specs/schemas/``:
 
@@ -16,6 +16,7 @@ check an item list against the navigation graphs (scans, viewpoints, edges, goal
 
 from __future__ import annotations
 
+import functools
 import gzip
 import itertools
 import json
@@ -23,8 +24,9 @@ import re
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
+import fastjsonschema
 import jsonschema
 
 from vnla_tools.errors import DataError
@@ -33,7 +35,6 @@ from vnla_tools.io.atomic import write_json
 from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.labels import SPECS_DIR, accepted_objects
-from vnla_tools.io.schema_check import compile_schema
 
 TASK_KINDS = ("original", "transformed", "multipriority", "multipriority_n")
 SCHEMA_FILES = {"original": "asknav.schema.json", "transformed": "transformed.schema.json",
@@ -65,6 +66,21 @@ def load_schema(kind: str) -> dict[str, Any]:
 def _item_schema(kind: str) -> dict[str, Any]:
     schema = load_schema(kind)
     return dict(schema["definitions"]["task"], definitions=schema["definitions"])
+
+
+@functools.lru_cache(maxsize=None)
+def item_validator(kind: str) -> Callable[[Any], Any]:
+    """The item schema of ``kind`` compiled by ``fastjsonschema`` (raises ``JsonSchemaException``; no defaults filled in)."""
+    return fastjsonschema.compile(_item_schema(kind), use_default=False)
+
+
+def item_is_valid(kind: str, item: Any) -> bool:
+    """Whether ``item`` satisfies the item schema of ``kind`` (fast; :func:`schema_problems` says why not)."""
+    try:
+        item_validator(kind)(item)
+    except fastjsonschema.JsonSchemaException:
+        return False
+    return True
 
 
 def detect_task_format(items: list[Any]) -> str:
@@ -106,16 +122,19 @@ def _describe(error: jsonschema.ValidationError) -> tuple[str | None, str]:
 def schema_problems(items: list[Any], kind: str, limit: int | None = None) -> list[TaskProblem]:
     """Structural problems (first one of each bad item), up to ``limit`` items.
 
-    A compiled predicate (:mod:`vnla_tools.io.schema_check`) passes good items quickly; ``jsonschema``
+    ``fastjsonschema``'s compiled validator passes good items quickly; ``jsonschema``
     describes the bad ones.
     """
     item_schema = _item_schema(kind)
-    fast = compile_schema(item_schema)
+    fast = item_validator(kind)
     validator = jsonschema.Draft7Validator(item_schema)
     problems: list[TaskProblem] = []
     for index, item in enumerate(items):
-        if fast(item):
+        try:
+            fast(item)
             continue
+        except fastjsonschema.JsonSchemaException:
+            pass
         error = jsonschema.exceptions.best_match(validator.iter_errors(item))
         if error is not None:
             field, message = _describe(error)
@@ -204,7 +223,7 @@ def write_tasks(path: str | Path, items: list[dict[str, Any]], kind: str | None 
 
 
 def transform_original(item: Mapping[str, Any]) -> dict[str, Any]:
-    """Original item -> the "transformed original" form the multi-priority agent reads (formats.md §4)."""
+    """Original item -> the "transformed original" form the multi-priority agent reads (docs/reference/formats.md §4)."""
     out = {k: v for k, v in item.items() if k not in ("heading", "instructions", "path_id")}
     out["initial_heading"] = item["heading"]
     out["instruction"] = item["instructions"][0]
