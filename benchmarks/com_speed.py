@@ -1,7 +1,7 @@
 """Time to build COM, COM-RO and COM-WS (PMI) for a 90-house world: toolkit vs two baselines.
 
 All three start from the same parsed ``House`` objects and the same loaded GloVe vectors (the GloVe
-load is excluded from every timing) and apply the same definitions (com.md §2-§5).
+load is excluded from every timing) and apply the same definitions (docs/reference/com.md §2-§5).
 
 - **Seed-script baseline** (what the dissertation's scripts do): per house, per region, a Python
   set of object types, then a nested loop over every ordered pair adding 1; room-object counts per

@@ -55,7 +55,7 @@ def teacher_length(graph: NavGraph, start: int, heading: float, goals: list[int]
 
 
 def write_connectivity(root, graph: NavGraph) -> None:
-    """Write ``graph`` as ``<root>/connectivity/<scan>_connectivity.json`` (formats.md §3)."""
+    """Write ``graph`` as ``<root>/connectivity/<scan>_connectivity.json`` (docs/reference/formats.md §3)."""
     import json
     from pathlib import Path
 

@@ -47,7 +47,7 @@ def test_related_household_pairs_score_higher_than_unrelated(raw: np.ndarray) ->
 
 
 def test_toilet_sink_below_toilet_oven_as_the_spec_reports(raw: np.ndarray) -> None:
-    # com.md §6: COM-WS's weakness, toilet-oven (0.547) > toilet-sink (0.495).
+    # docs/reference/com.md §6: COM-WS's weakness, toilet-oven (0.547) > toilet-sink (0.495).
     assert at(raw, "toilet", "oven") == pytest.approx(0.547, abs=5e-4)
     assert at(raw, "toilet", "sink") == pytest.approx(0.495, abs=5e-4)
 
@@ -59,7 +59,7 @@ def test_raw_matrix_matches_gensim_multiword_similarity(glove: KeyedVectors, raw
     i, j = LABELS.index("air conditioner"), LABELS.index("dining room")
     assert raw[i, j] == pytest.approx(glove.n_similarity(["air", "conditioner"], ["dining", "room"]), abs=1e-6)
     assert raw[LABELS.index("toilet"), 289 + 18] == pytest.approx(1.0, abs=1e-6)  # object vs room "toilet"
-    assert 0.05 < float((raw < 0).mean()) < 0.07  # ~6 % negative (com.md §5)
+    assert 0.05 < float((raw < 0).mean()) < 0.07  # ~6 % negative (docs/reference/com.md §5)
 
 
 def test_default_normalisation_clips_then_pmi(glove: KeyedVectors, raw: np.ndarray) -> None:

@@ -1,4 +1,4 @@
-"""The shipped label tables agree with the real reference lists and with formats.md §1/§8."""
+"""The shipped label tables agree with the real reference lists and with docs/reference/formats.md §1/§8."""
 
 from __future__ import annotations
 

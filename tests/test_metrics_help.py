@@ -1,4 +1,4 @@
-"""Help-request histogram over normalised time and the asking-reason breakdown (metrics.md §4)."""
+"""Help-request histogram over normalised time and the asking-reason breakdown (docs/reference/metrics.md §4)."""
 
 from __future__ import annotations
 

@@ -70,7 +70,7 @@ def test_array_interface_is_consistent(traces, golden_sim):
 
 
 def reference_list(graph, i: int, view: int) -> list[tuple[int, float, float, float]]:
-    """simulator.md §3 written out directly (float32 positions, as MatterSim)."""
+    """docs/reference/simulator.md §3 written out directly (float32 positions, as MatterSim)."""
     pos = graph.positions.astype(np.float32).astype(np.float64)
     h, e = (view % 12) * math.pi / 6, (view // 12 - 1) * math.pi / 6
     cx, cy = math.sin(h), math.cos(h)

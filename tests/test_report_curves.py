@@ -1,4 +1,4 @@
-"""Training curves from metrics.csv and VNLA's intermediate_scores.txt (metrics.md §5)."""
+"""Training curves from metrics.csv and VNLA's intermediate_scores.txt (docs/reference/metrics.md §5)."""
 
 from __future__ import annotations
 

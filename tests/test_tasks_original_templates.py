@@ -1,4 +1,4 @@
-"""Instruction templates of the original AskNav / NoRoom datasets (datasets.md §1)."""
+"""Instruction templates of the original AskNav / NoRoom datasets (docs/reference/datasets.md §1)."""
 
 from __future__ import annotations
 

@@ -35,7 +35,7 @@ ROOMLESS_TYPES = ("noroom", "noroom_mp")  # goals of one object type may lie in 
 HISTOGRAM_BINS = 10
 HISTOGRAM_LABELS = tuple(f"{(k + 1) / HISTOGRAM_BINS:.1f}" for k in range(HISTOGRAM_BINS))
 
-# Asking-teacher reasons (formats.md §9, oracles.md §3) grouped for the report, in display order.
+# Asking-teacher reasons (docs/reference/formats.md §9, docs/reference/oracles.md §3) grouped for the report, in display order.
 REASON_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("deviated", ("deviate",)),
     ("confused", ("uncertain",)),
@@ -493,7 +493,7 @@ def summarize(
     ordered: bool = False,
     graphs: Mapping[str, NavGraph] | None = None,
 ) -> dict[str, Any]:
-    """Metrics of one results table (all rows pooled), dispatching on ``task_type`` (metrics.md §1-3).
+    """Metrics of one results table (all rows pooled), dispatching on ``task_type`` (docs/reference/metrics.md §1-3).
 
     Rates are fractions in [0, 1]; errors and lengths in metres. The dict records ``radius``,
     ``comparison`` and the reading options.
@@ -592,7 +592,7 @@ def check_trajectory_edges(episodes: pd.DataFrame, graphs: Mapping[str, NavGraph
 
 
 # ----------------------------------------------------------------------------------------------
-# Help requests (metrics.md §4)
+# Help requests (docs/reference/metrics.md §4)
 
 
 def _ask_bins(episodes: pd.DataFrame) -> tuple[list[np.ndarray], list[list[str]], int]:

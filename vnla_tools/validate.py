@@ -95,7 +95,7 @@ def _graphs(root: DataRoot) -> tuple[dict[str, NavGraph], list[Problem]]:
 
 
 def check_connectivity(root: DataRoot) -> list[Problem]:
-    """Each listed scan has a connectivity file that parses (formats.md §3)."""
+    """Each listed scan has a connectivity file that parses (docs/reference/formats.md §3)."""
     return _graphs(root)[1]
 
 

@@ -1,4 +1,4 @@
-"""The advisor's look-ahead (oracles.md §2, §6): up to k teacher actions from the agent's pose.
+"""The advisor's look-ahead (docs/reference/oracles.md §2, §6): up to k teacher actions from the agent's pose.
 
 The look-ahead runs on a private copy of the asking episodes' simulator state, so the agent's
 pose never changes. :func:`lookahead` also returns the subtask the look-ahead ended on; the

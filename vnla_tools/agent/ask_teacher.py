@@ -1,4 +1,4 @@
-"""The asking teacher (oracles.md §3): the training target of the ask head, vectorised over a batch."""
+"""The asking teacher (docs/reference/oracles.md §3): the training target of the ask head, vectorised over a batch."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The COM module (model_training.md §5): object detection head and a fixed co-occurrence matrix.
+"""The COM module (docs/reference/model_training.md §5): object detection head and a fixed co-occurrence matrix.
 
 The raw image feature f [B, D] passes through Linear(D→1024) → ReLU → dropout → Linear(1024→512)
 → ReLU → dropout → Linear(512→N) → sigmoid = **Output A** (one "object seen" score per COM item);

@@ -178,7 +178,7 @@ class AgentData:
 
     def time_budgets(self, tasks: Sequence[AgentTask], rule: str) -> list[int]:
         """Per-task time budgets by ``rule``: ``train`` (the item's trajectories), ``eval`` (train-split
-        table, oracles.md §5) or ``max`` (max_episode_length, e.g. to check the teacher reaches every goal)."""
+        table, docs/reference/oracles.md §5) or ``max`` (max_episode_length, e.g. to check the teacher reaches every goal)."""
         max_len = self.config.episode.max_episode_length
         if rule == "eval":
             return [eval_time_budget(t, self.eval_budget_table, max_len) for t in tasks]

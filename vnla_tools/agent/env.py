@@ -1,12 +1,12 @@
 """Batched VNLA environment: tasks + simulator + feature store -> observations, oracles, budgets.
 
-One :class:`EpisodeBatch` holds the state of B episodes rolled out together (simulator.md §5):
+One :class:`EpisodeBatch` holds the state of B episodes rolled out together (docs/reference/simulator.md §5):
 the simulator, the subtask goal sets, the time and help budgets, the current instruction of
 every episode (with the advisor's subgoal prefixed after a help request), the pending advisor
 actions, the ``ended`` flags and the per-episode records. Every per-step operation (teacher
 targets, ask rules, forward reinterpretation, subtask switching) is vectorised over the batch.
 
-Multi-priority handling (oracles.md §6) works for any number of subtasks: ``goals`` is
+Multi-priority handling (docs/reference/oracles.md §6) works for any number of subtasks: ``goals`` is
 [B, S, G] and ``subtask`` [B] points at the current goal set; after every step an episode standing
 exactly on a goal of a non-final subtask switches to the next one.
 """
@@ -30,7 +30,7 @@ from vnla_tools.nav.teacher import next_actions
 
 @dataclass
 class EnvSettings:
-    """The environment-side config values (oracles.md §2-§6, simulator.md §5)."""
+    """The environment-side config values (docs/reference/oracles.md §2-§6, docs/reference/simulator.md §5)."""
 
     max_episode_length: int = 25
     query_ratio: float = 0.4
@@ -184,7 +184,7 @@ class EpisodeBatch:
     # --- oracles ---------------------------------------------------------------------------
 
     def nav_targets(self) -> np.ndarray:
-        """Teacher's agent action for every episode (oracles.md §1, §6), ``<ignore>`` where no loss applies."""
+        """Teacher's agent action for every episode (docs/reference/oracles.md §1, §6), ``<ignore>`` where no loss applies."""
         target = sim_to_agent(next_actions(self.sim, self.current_goals()))
         stop = target == END
         non_final = self.subtask < self.n_subtasks - 1

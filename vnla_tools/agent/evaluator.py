@@ -1,6 +1,6 @@
 """Rollouts under test conditions and their per-episode records (``episodes.parquet``) and metrics.
 
-Every task of a split is visited exactly once per seed (model_training.md §6): the split is
+Every task of a split is visited exactly once per seed (docs/reference/model_training.md §6): the split is
 shuffled, cut into batches, and the last partial batch is topped up from a reshuffle; the
 top-up episodes are rolled out but not recorded.
 """

@@ -1,4 +1,4 @@
-"""VNLA's model (model_training.md §2-§3): instruction encoder, attention decoder with coverage, ask head.
+"""VNLA's model (docs/reference/model_training.md §2-§3): instruction encoder, attention decoder with coverage, ask head.
 
 All sizes come from the config. ``nav_classes`` lists the agent actions the navigation head
 predicts (6 for VNLA; append ``<first_goal>`` for multi-priority agents). ``extra_input_size``

@@ -1,4 +1,4 @@
-"""Multi-priority agent support (oracles.md §6, model_training.md §3/§6, formats.md §5).
+"""Multi-priority agent support (docs/reference/oracles.md §6, docs/reference/model_training.md §3/§6, docs/reference/formats.md §5).
 
 The multi-priority oracle itself lives in the batched environment (``env.EpisodeBatch``: goals
 as ordered goal sets, switch on exact arrival, ``<first_goal>`` target on the arrival
@@ -45,7 +45,7 @@ def mp_task_file(root: DataRoot, folder: str, split: str, tasks_dir: str | Path 
     """Task file of ``split`` for a multi-priority config whose ``mp_tasks`` is ``folder`` (in ``tasks_dir``
     instead of ``<root>/mp/<folder>``).
 
-    NoRoom-MP has test splits only (datasets.md §5); its ``train`` split — read only for the
+    NoRoom-MP has test splits only (docs/reference/datasets.md §5); its ``train`` split — read only for the
     evaluation time-budget table — is the explicit folder's training file (with the same number of
     subtasks), whose keys never match NoRoom-MP keys, so every NoRoom-MP budget is
     max_episode_length (the spec's fallback for keys absent from training).
@@ -66,7 +66,7 @@ def file_task_kind(path: str | Path, default: str) -> str:
 
 def selection_score(metrics: dict[str, Any]) -> float:
     """The validation score a run selects on: ``success_rate`` (original tasks), ``both_succeed_rate``
-    (multi-priority, model_training.md §6) or ``original_success_rate`` (a mixed file without MP items)."""
+    (multi-priority, docs/reference/model_training.md §6) or ``original_success_rate`` (a mixed file without MP items)."""
     for key in ("success_rate", "both_succeed_rate", "original_success_rate"):
         if metrics.get(key) is not None:
             return float(metrics[key])

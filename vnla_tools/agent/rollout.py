@@ -1,4 +1,4 @@
-"""One batched episode rollout under training or test conditions (oracles.md §4, model_training.md §3-§4).
+"""One batched episode rollout under training or test conditions (docs/reference/oracles.md §4, docs/reference/model_training.md §3-§4).
 
 :class:`Rollout` is the module that :class:`~torch.nn.parallel.DistributedDataParallel` wraps:
 one ``forward`` runs a whole batch of episodes and returns the episode loss, so one forward is

@@ -1,4 +1,4 @@
-"""Task items -> agent episodes, and the time and help budgets (oracles.md §5).
+"""Task items -> agent episodes, and the time and help budgets (docs/reference/oracles.md §5).
 
 An :class:`AgentTask` is one episode: original AskNav/NoRoom items expand to one per
 instruction (``instr_id = "<path_id>_<j>"``); transformed originals (``goal_viewpoints``) and
@@ -74,7 +74,7 @@ def n_subtask_task(item: dict[str, Any], kind: str = "asknav") -> AgentTask:
 
     Task type ``explicit`` (``noroom_mp`` for kind ``noroom`` or empty room names); time-budget key =
     (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
-    oracles.md §5's MP keys extended to N.
+    docs/reference/oracles.md §5's MP keys extended to N.
     """
     rooms = list(item["end_region_name_per_subtask"])
     roomless = kind == "noroom" or not all(rooms)
@@ -104,7 +104,7 @@ def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> l
             out.append(transformed_task(item, goal_sets, lengths, key, ttype, extra))
             continue
         key = (item["start_region_name"], item[key_room])
-        if "goal_viewpoints" in item:  # transformed original (formats.md §4)
+        if "goal_viewpoints" in item:  # transformed original (docs/reference/formats.md §4)
             out.append(transformed_task(item, (tuple(item["goal_viewpoints"]),), lengths, key, kind))
             continue
         goals = tuple(path[-1] for path in item["paths"])

@@ -1,4 +1,4 @@
-"""Imitation learning with indirect intervention (model_training.md §4, §6), checkpoints and resume.
+"""Imitation learning with indirect intervention (docs/reference/model_training.md §4, §6), checkpoints and resume.
 
 Run folder layout::
 
@@ -53,7 +53,7 @@ CSV_FIELDS = ("iteration", "elapsed_s", "lr", "train_loss", "train_nav_loss", "t
 
 
 class BatchOrder:
-    """Shuffled passes over n tasks; batches wrap around with a reshuffle (model_training.md §4)."""
+    """Shuffled passes over n tasks; batches wrap around with a reshuffle (docs/reference/model_training.md §4)."""
 
     def __init__(self, n: int, batch_size: int, rng: np.random.Generator) -> None:
         self.n, self.batch_size, self.rng = n, batch_size, rng

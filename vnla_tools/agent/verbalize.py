@@ -1,4 +1,4 @@
-"""Subgoal language of the verbal advisors (oracles.md §2)."""
+"""Subgoal language of the verbal advisors (docs/reference/oracles.md §2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Vocabulary files and instruction encoding (formats.md §7)."""
+"""Vocabulary files and instruction encoding (docs/reference/formats.md §7)."""
 
 from __future__ import annotations
 

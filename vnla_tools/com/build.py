@@ -39,7 +39,7 @@ def build_com(
     vectors: KeyedVectors | None = None,
     **options: Any,
 ) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """Build one COM variant (com.md) from parsed houses.
+    """Build one COM variant (docs/reference/com.md) from parsed houses.
 
     Returns ``(matrix, labels, counts)``: the normalised float64 N x N matrix, the N item names in
     index order and the counts before normalisation (int64; raw cosine similarities for ``ws``,

@@ -1,4 +1,4 @@
-"""Type-level co-occurrence counts from region-object incidence (com.md §2, §4).
+"""Type-level co-occurrence counts from region-object incidence (docs/reference/com.md §2, §4).
 
 Every region of every house becomes one row of a boolean incidence matrix ``X`` (region x object
 type: "type present in this region"). Counting each ordered pair of types once per region,
@@ -57,7 +57,7 @@ def cooccurrence_counts(incidence: Incidence) -> np.ndarray:
 
 
 def room_object_counts(incidence: Incidence, n_rooms: int, per: str = "regions") -> np.ndarray:
-    """``RO[r, o]``: regions of room type ``r`` whose type set holds ``o`` (``per="regions"``, com.md §4),
+    """``RO[r, o]``: regions of room type ``r`` whose type set holds ``o`` (``per="regions"``, docs/reference/com.md §4),
     or houses with a region of type ``r`` holding ``o`` (``per="houses"``, the dissertation's wording).
     """
     if per not in RO_COUNTS:
@@ -73,7 +73,7 @@ def room_object_counts(incidence: Incidence, n_rooms: int, per: str = "regions")
 
 
 def rooms_as_items(counts: np.ndarray, room_object: np.ndarray) -> np.ndarray:
-    """The COM-RO count matrix: objects first, then one item per room type (com.md §4).
+    """The COM-RO count matrix: objects first, then one item per room type (docs/reference/com.md §4).
 
     Object-object block = ``counts``; object-room and room-object blocks = ``room_object``;
     room-room block zero off the diagonal, diagonal = total object incidences of that room type.

@@ -1,4 +1,4 @@
-"""Heatmaps of COM matrices: the full matrix beside a zoomed crop (dissertation Fig. 3.3.1, com.md §7)."""
+"""Heatmaps of COM matrices: the full matrix beside a zoomed crop (dissertation Fig. 3.3.1, docs/reference/com.md §7)."""
 
 from __future__ import annotations
 

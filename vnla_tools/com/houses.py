@@ -1,4 +1,4 @@
-"""From parsed ``.house`` files to region incidence (com.md §2 step 1-2)."""
+"""From parsed ``.house`` files to region incidence (docs/reference/com.md §2 step 1-2)."""
 
 from __future__ import annotations
 

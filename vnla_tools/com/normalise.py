@@ -1,4 +1,4 @@
-"""Normalisations of a co-occurrence count matrix (com.md §3): PMI + logistic, and row-wise."""
+"""Normalisations of a co-occurrence count matrix (docs/reference/com.md §3): PMI + logistic, and row-wise."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def pmi_logistic(counts: np.ndarray, zero_negative: bool = False) -> np.ndarray:
 def row_wise(counts: np.ndarray) -> np.ndarray:
     """Method 1: ``R_ij = C_ij / (sum_k C_ik - C_ii)`` off the diagonal, ``R_ii = 1``.
 
-    A row whose off-diagonal sum is zero is written as 0 (the toolkit's choice, com.md §3).
+    A row whose off-diagonal sum is zero is written as 0 (the toolkit's choice, docs/reference/com.md §3).
     """
     c = np.asarray(counts, dtype=np.float64)
     if c.ndim != 2 or c.shape[0] != c.shape[1]:

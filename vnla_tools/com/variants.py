@@ -1,4 +1,4 @@
-"""The three COM variants (com.md §2-§5) from region incidence or word vectors, then normalised."""
+"""The three COM variants (docs/reference/com.md §2-§5) from region incidence or word vectors, then normalised."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ class ComOptions:
       the logistic value in (0, 0.5) that the original code writes.
     - ``region_minus_one``: an object line whose region or category is ``-1`` is skipped (``skip``)
       or, as the original parser did, takes the last region/category (``wrap``).
-    - ``ro_count``: room-object counts per region (``regions``, com.md §4) or once per house
+    - ``ro_count``: room-object counts per region (``regions``, docs/reference/com.md §4) or once per house
       (``houses``, the dissertation's wording).
     - ``ws_normalisation``: COM-WS similarities clipped at 0 then normalised like counts (``clip``),
       or the raw cosine table the original shipped (``none``; the normalisation is then ignored).

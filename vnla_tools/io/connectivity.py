@@ -1,4 +1,4 @@
-"""Matterport connectivity JSON -> :class:`NavGraph` with all-pairs shortest paths (formats.md §3)."""
+"""Matterport connectivity JSON -> :class:`NavGraph` with all-pairs shortest paths (docs/reference/formats.md §3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""VNLA's ResNet feature TSV (formats.md §6) -> a memory-mapped ``.npy`` store, in one streaming pass.
+"""VNLA's ResNet feature TSV (docs/reference/formats.md §6) -> a memory-mapped ``.npy`` store, in one streaming pass.
 
 The TSV is read in large binary blocks into one reused buffer; each row's five small fields are
 checked and its base64 field is decoded in place (SIMD ``pybase64``, strict) and appended to the

@@ -13,7 +13,7 @@ Two backings share one interface (:class:`FeatureStore`):
   ``G_h`` [regions, dim], ``T_h`` [viewpoints, dim] drawn per house from the projection seed. What is
   house-specific can be memorised in seen houses and is new in unseen ones, as with real images.
   Version-1 stores (no ``appearance`` key) read exactly as before.
-- **real** (``img_features/ResNet-152-imagenet.tsv``, formats.md §6): base64 float32 36 x 2048 per
+- **real** (``img_features/ResNet-152-imagenet.tsv``, docs/reference/formats.md §6): base64 float32 36 x 2048 per
   viewpoint, converted once (streaming, validated, ``io/feature_tsv.py``) to a memory-mapped
   ``.npy`` (float32 or float16) plus a key list, beside the TSV or in a cache folder.
 

@@ -1,4 +1,4 @@
-"""Matterport ``.house`` files (ASCII 1.1 read/write, 1.0 read-only), formats.md §1.
+"""Matterport ``.house`` files (ASCII 1.1 read/write, 1.0 read-only), docs/reference/formats.md §1.
 
 A :class:`House` holds one pandas DataFrame per block. Columns (``index`` is token 1 = the row's
 position in its block, except for panoramas where ``index`` is token 2; ``-1`` means "none"):

@@ -1,6 +1,6 @@
 """Label tables the toolkit ships: the 289 accepted objects and the 31 region letters.
 
-Both live in ``data_specs/`` as TSV files (formats.md §1 and §8, com.md §5):
+Both live in ``data_specs/`` as TSV files (docs/reference/formats.md §1 and §8, docs/reference/com.md §5):
 
 - ``objects.tsv``: ``label, category_mapping_index, category_mapping_name, mpcat40_index,
   mpcat40_name`` in object-index order (ascending byte order of the label). ``category_mapping_name``
@@ -47,7 +47,7 @@ def _rows(path: Path, columns: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
 
 
 def object_table() -> pd.DataFrame:
-    """The 289 accepted objects, row position = object index (COM index space, com.md §1)."""
+    """The 289 accepted objects, row position = object index (COM index space, docs/reference/com.md §1)."""
     frame = pd.DataFrame(list(_rows(OBJECTS_FILE, OBJECT_COLUMNS)), columns=list(OBJECT_COLUMNS))
     for column in ("category_mapping_index", "mpcat40_index"):
         frame[column] = frame[column].astype("int64")
@@ -97,7 +97,7 @@ def goal_room_letters() -> list[str]:
 
 
 def com_room_words() -> list[str]:
-    """COM-WS room words in letter order (com.md §5)."""
+    """COM-WS room words in letter order (docs/reference/com.md §5)."""
     return [row[4] for row in _rows(REGION_LABELS_FILE, REGION_COLUMNS)]
 
 

@@ -1,4 +1,4 @@
-"""Viewpoint -> region mapping: ``panorama_to_region.txt`` or the ``.house`` file (formats.md §2).
+"""Viewpoint -> region mapping: ``panorama_to_region.txt`` or the ``.house`` file (docs/reference/formats.md §2).
 
 The table form has columns ``panorama_index, viewpoint, region_index, label`` (one row per
 panorama). VNLA uses ``viewpoint -> label`` (room *type*); ``region_index`` is kept for the

@@ -1,4 +1,4 @@
-"""VNLA's agent action space and its mapping to simulator actions (simulator.md §4)."""
+"""VNLA's agent action space and its mapping to simulator actions (docs/reference/simulator.md §4)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ ASK_ACTIONS = ("dont_ask", "ask", "<start>", "<ignore>")
 
 
 def forward_actions(sim: BatchSimulator, goals: np.ndarray, guard_empty: bool = True) -> np.ndarray:
-    """Simulator triples [B, 3] for the agent's ``forward`` (simulator.md §4 reinterpretation).
+    """Simulator triples [B, 3] for the agent's ``forward`` (docs/reference/simulator.md §4 reinterpretation).
 
     Moves to the next viewpoint on the shortest path to the nearest goal when it is in the list
     within +-30 deg of heading and reachable in elevation from the current view; otherwise (also
@@ -69,7 +69,7 @@ def agent_to_sim(sim: BatchSimulator, agent_actions: np.ndarray, goals: np.ndarr
 
 
 def sim_to_agent(triples: np.ndarray, ended: np.ndarray | None = None, stop_action: int | np.ndarray = END) -> np.ndarray:
-    """Agent nav actions [B] for simulator triples [B, 3] (oracles.md §1 mapping).
+    """Agent nav actions [B] for simulator triples [B, 3] (docs/reference/oracles.md §1 mapping).
 
     dh > 0 right, dh < 0 left, de > 0 up, de < 0 down, index > 0 forward; a stop becomes
     ``stop_action`` (``<end>``; per episode e.g. ``<ignore>`` or ``<first_goal>`` in MP modes), and

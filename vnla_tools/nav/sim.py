@@ -1,4 +1,4 @@
-"""Batched, rendering-free discrete navigation simulator with MatterSim v0.1 semantics (simulator.md).
+"""Batched, rendering-free discrete navigation simulator with MatterSim v0.1 semantics (docs/reference/simulator.md).
 
 The whole state of one episode is (viewpoint, view index, step): heading and elevation are
 discretised, so the navigable list depends only on (viewpoint, view index). It is computed ONCE

@@ -1,4 +1,4 @@
-"""VNLA's shortest-path navigation teacher (oracles.md §1), batched over a :class:`BatchSimulator`.
+"""VNLA's shortest-path navigation teacher (docs/reference/oracles.md §1), batched over a :class:`BatchSimulator`.
 
 Goals are given as a padded int array [B, G] of viewpoint_ix (list positions in each episode's
 scan), -1 marking unused slots. The nearest goal is the one with the smallest graph distance
@@ -18,7 +18,7 @@ from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.nav.sim import BatchSimulator
 
 TURN_LIMIT = math.pi / 6
-MAX_ACTIONS = 499  # the generators' safety cap: the 500th loop pass breaks (datasets.md §2)
+MAX_ACTIONS = 499  # the generators' safety cap: the 500th loop pass breaks (docs/reference/datasets.md §2)
 
 
 def nearest_goals(sim: BatchSimulator, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""Training curves (metrics.md §5): validation metrics against training progress, seen and unseen together.
+"""Training curves (docs/reference/metrics.md §5): validation metrics against training progress, seen and unseen together.
 
 Two sources: the toolkit trainer's ``metrics.csv`` (one row per validation, columns
 ``iteration`` and ``val_<split>_<metric>``) and the original VNLA ``intermediate_scores.txt``

@@ -139,7 +139,7 @@ def run_episodes(run: Run) -> pd.DataFrame:
 
 def _family(frame: pd.DataFrame) -> str:
     """A file's task family: its multi-priority type(s), else its original type(s). Original items
-    inside an MP file (transformed originals) stay with the MP items (metrics.md "Mixed files")."""
+    inside an MP file (transformed originals) stay with the MP items (docs/reference/metrics.md §2, mixed files)."""
     types = set(frame["task_type"].astype(str))
     mp = sorted(types - set(ORIGINAL_TYPES))
     return ",".join(mp or sorted(types))

@@ -1,6 +1,6 @@
 """Goal viewpoints of object instances and the targets of AskNav / NoRoom tasks in one house.
 
-Goal rule (the toolkit's own, datasets.md §1 leaves it open): an object instance (an O line with a
+Goal rule (the toolkit's own, docs/reference/datasets.md §1 leaves it open): an object instance (an O line with a
 region and an accepted category) is served by the *included graph viewpoint of its own region
 nearest (3-D Euclidean) to the instance centre*; ties go to the lower viewpoint index. Instances
 whose region holds no such viewpoint are not served.

@@ -1,4 +1,4 @@
-"""Machinery shared by the multi-priority generators (datasets.md §2): source items, houses,
+"""Machinery shared by the multi-priority generators (docs/reference/datasets.md §2): source items, houses,
 filter reasons, the action window, chained teacher legs and the final shuffle / cut / renumbering.
 """
 
@@ -127,7 +127,7 @@ def group_houses(items: Sequence[dict], graphs: dict[str, NavGraph], source: Pat
 
 @dataclass(frozen=True)
 class Window:
-    """Valid teacher-trajectory sizes: ``lo <= len(trajectory) - offset <= hi`` (datasets.md §3, §4)."""
+    """Valid teacher-trajectory sizes: ``lo <= len(trajectory) - offset <= hi`` (docs/reference/datasets.md §3, §4)."""
 
     lo: int
     hi: int

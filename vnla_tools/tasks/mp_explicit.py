@@ -1,4 +1,4 @@
-"""Explicit (and NoRoom) multi-priority tasks of one house, N ordered subtasks (datasets.md §3, §5).
+"""Explicit (and NoRoom) multi-priority tasks of one house, N ordered subtasks (docs/reference/datasets.md §3, §5).
 
 Candidates are ordered N-tuples of distinct source items (T1, ..., TN). ``lexicographic`` (the
 code's order, default) enumerates ``i1 < i2 < ... < iN`` in house order; ``shuffled`` visits every
@@ -141,7 +141,7 @@ def explicit_task(ctx: HouseContext, members: list[SourceItem]) -> dict:
 
 
 def subtask_fields(graph, members: list[SourceItem]) -> dict:
-    """Goal/region/object keys: formats.md §5 names for two subtasks, ``*_per_subtask`` lists for more."""
+    """Goal/region/object keys: docs/reference/formats.md §5 names for two subtasks, ``*_per_subtask`` lists for more."""
     if len(members) == 2:
         out: dict[str, Any] = {}
         for ordinal, m in zip(ORDINALS, members):
@@ -150,7 +150,7 @@ def subtask_fields(graph, members: list[SourceItem]) -> dict:
             out[f"{ordinal}_object_name"] = m.object_name
             out[f"{ordinal}_object_indices"] = m.object_indices
         out["first_end_regions"] = members[0].end_regions
-        out["second_end_region"] = members[1].end_regions  # sic: no trailing s (formats.md §5)
+        out["second_end_region"] = members[1].end_regions  # sic: no trailing s (docs/reference/formats.md §5)
         return out
     return {
         "num_subtasks": len(members),

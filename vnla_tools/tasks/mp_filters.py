@@ -48,7 +48,7 @@ def folder_settings(folder: Path) -> tuple[str, int, Window]:
 
 
 def goal_lists(task: dict, n_subtasks: int) -> list[list[str]]:
-    """Goal viewpoint ids of each subtask, in priority order (formats.md §5 keys or ``*_per_subtask``)."""
+    """Goal viewpoint ids of each subtask, in priority order (docs/reference/formats.md §5 keys or ``*_per_subtask``)."""
     if n_subtasks == 2:
         return [task["first_goal_viewpoints"], task["second_goal_viewpoints"]]
     return task["goal_viewpoints_per_subtask"]

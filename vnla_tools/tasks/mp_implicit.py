@@ -1,4 +1,4 @@
-"""Implicit multi-priority tasks of one house (datasets.md §4, v3 generator).
+"""Implicit multi-priority tasks of one house (docs/reference/datasets.md §4, v3 generator).
 
 Per-house tables: start viewpoint -> start region (last item wins), region -> start region name
 (last item wins), E[r] = items with exactly one path whose end region is r, Regions = sorted keys

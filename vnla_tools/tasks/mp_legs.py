@@ -6,7 +6,7 @@ function of the start state alone. :class:`HouseLegs` runs the batched simulator
 (:func:`vnla_tools.nav.teacher.next_actions`) once per house and resolves, for every goal the
 house needs and every one of its ``n * 36`` states, by array recurrences, the number of actions to
 the stop (stop included), the state in which it stops and the action taken in every state. A multi-goal teacher
-trajectory (datasets.md §2: one executed ``[0,0,0]`` at each goal-set switch, then the final stop)
+trajectory (docs/reference/datasets.md §2: one executed ``[0,0,0]`` at each goal-set switch, then the final stop)
 is the concatenation of single-goal legs, each starting in the state where the previous one
 stopped, so candidates are checked with array look-ups and only accepted tasks are replayed.
 

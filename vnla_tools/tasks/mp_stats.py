@@ -2,7 +2,7 @@
 
 "Mean trajectory length" = mean over all trajectories of a split (one per goal combination) of
 their number of entries, both stops included -- the definition the original rows use too
-(datasets.md §1). Removal counts belong to a generation unit (the pooled seen unit of the implicit
+(docs/reference/datasets.md §1). Removal counts belong to a generation unit (the pooled seen unit of the implicit
 generator feeds three splits, so its three rows repeat the same counts).
 """
 

@@ -1,4 +1,4 @@
-"""``vnla gen-mp``: explicit, implicit and NoRoom multi-priority datasets (datasets.md §2-6).
+"""``vnla gen-mp``: explicit, implicit and NoRoom multi-priority datasets (docs/reference/datasets.md §2-6).
 
 :func:`generate_mp` reads the original task files of a data root, generates every house (in
 parallel with ``workers``; the result does not depend on it), shuffles with a seeded generator,
@@ -112,7 +112,7 @@ class MpResult:
 
 
 def generation_units(options: MpOptions) -> list[Unit]:
-    """Which source files feed which output splits (datasets.md §3, §4 and the ``implicit_seen`` option)."""
+    """Which source files feed which output splits (docs/reference/datasets.md §3, §4 and the ``implicit_seen`` option)."""
     wanted = options.output_splits
     e = options.eval_size
 
@@ -150,7 +150,7 @@ def load_source(path: Path, kind: str) -> list[dict]:
     except DataError as exc:
         raise DataError(exc.message, path=path) from None
     if found != "original":
-        raise DataError(f"is a {found} task file; gen-mp needs an original {kind} file (formats.md §4)", path=path)
+        raise DataError(f"is a {found} task file; gen-mp needs an original {kind} file (docs/reference/formats.md §4)", path=path)
     problems = schema_problems(items, "original", limit=1)
     if problems:
         raise problems[0].error(path)

@@ -1,4 +1,4 @@
-"""Generation of the original VNLA AskNav and NoRoom datasets from houses and graphs (datasets.md §1).
+"""Generation of the original VNLA AskNav and NoRoom datasets from houses and graphs (docs/reference/datasets.md §1).
 
 Per house (one process each, seed derived from ``(seed, kind, scan)`` only, so the output does not
 depend on the number of workers):
@@ -20,7 +20,7 @@ depend on the number of workers):
    splits. Validation / test houses fill ``val_unseen`` / ``test_unseen``.
 
 Sizes are *tasks per house* for each split; defaults follow VNLA's per-house rates (total / houses,
-datasets.md §1) scaled by ``scale``. A house that runs out of valid candidates yields fewer.
+docs/reference/datasets.md §1) scaled by ``scale``. A house that runs out of valid candidates yields fewer.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from vnla_tools.nav.teacher import next_actions
 from vnla_tools.tasks.goals import KINDS, HouseLayout, Target, house_layout, house_targets
 from vnla_tools.tasks.stats import split_statistics, statistics_csv, statistics_markdown
 
-# VNLA's AskNav sizes: (tasks, houses) per split (datasets.md §1).
+# VNLA's AskNav sizes: (tasks, houses) per split (docs/reference/datasets.md §1).
 VNLA_SIZES = {
     "train": (94_798, 56),
     "val_seen": (4_874, 56),

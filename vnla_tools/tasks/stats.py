@@ -1,7 +1,7 @@
 """Dataset statistics like the dissertation's Table 4.4.1: data points and mean trajectory length per split.
 
 "Mean trajectory length" is the mean over **all** trajectories (one per goal) of the number of
-teacher actions including the final stop (datasets.md §1).
+teacher actions including the final stop (docs/reference/datasets.md §1).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Instruction text of the original VNLA datasets (datasets.md §1).
+"""Instruction text of the original VNLA datasets (docs/reference/datasets.md §1).
 
 - AskNav: ``find <obj> in <room> .``
 - NoRoom: ``find <obj> .``

@@ -1,6 +1,6 @@
 """What each of a viewpoint's 36 views sees: weighted object labels, as sparse rows (the synthetic features' source).
 
-A view (simulator.md §1: viewIndex = heading_step + 12 * level, heading 0 = +y, clockwise, elevation
+A view (docs/reference/simulator.md §1: viewIndex = heading_step + 12 * level, heading 0 = +y, clockwise, elevation
 -30/0/+30 degrees) sees an object when its centre is inside the MatterSim camera frustum (60 degree
 vertical field of view, 640x480, so tan(horizontal half-angle) = tan(30) * 4/3), within
 ``VIEW_RANGE_M``, and not behind a wall: the object is in a room the viewpoint stands in, or in a
