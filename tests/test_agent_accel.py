@@ -69,11 +69,11 @@ def test_precision_and_compile_options_are_checked_and_recorded(tiny, tmp_path):
         _trainer(root, config, AccelOptions(precision="fp16"))
     with pytest.raises(DataError, match="precision must be one of"):
         AccelOptions(precision="int8").check(torch.device("cpu"))
-    summary = train(load_config(None, {**{k: v for k, v in config.items() if k != "name"}, "n_iters": 1}), root,
+    summary = train(config.replace(n_iters=1), root,
                     tmp_path / "run", progress=False, accel=AccelOptions(precision="bf16"))
     manifest = json.loads((summary.run_dir / "manifest.json").read_text())
     assert manifest["accel"]["precision"] == "bf16"
-    plain = train(load_config(None, {**{k: v for k, v in config.items() if k != "name"}, "n_iters": 1}), root,
+    plain = train(config.replace(n_iters=1), root,
                   tmp_path / "plain", progress=False)
     assert "accel" not in json.loads((plain.run_dir / "manifest.json").read_text())
 

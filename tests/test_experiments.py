@@ -62,7 +62,7 @@ def test_every_table_row_names_shipped_configs_and_the_docs_cover_every_table():
                 assert row.config is None and row.dissertation
                 continue
             assert {row.config, row.quick_config} <= names, (exp.id, row.label)
-            full, quick = load_config(row.config), load_config(row.quick_config)
+            full, quick = load_config(row.config).to_dict(), load_config(row.quick_config).to_dict()
             for key in ("task_kind", "mp_tasks", "com", "max_episode_length", "nav_classes"):
                 same = (full[key] == quick[key]) if key != "com" else ((full[key] is None) == (quick[key] is None))
                 assert same, (exp.id, row.label, key)  # the CPU preset runs the same experiment
