@@ -54,8 +54,8 @@ def _gz(path: Path):
 def test_import_writes_a_run_folder(original_run: Path, original_reference: Path, original: dict) -> None:
     config = run_config(original_run)
     hp = original["hparams"]
-    assert (config["hidden_size"], config["word_embed_size"], config["ask_hidden_size"], config["batch_size"]) == (128, 64, 128, 20)
-    assert config["max_ask_budget"] == hp.max_ask_budget == 20 and config["verbal_hard_repeats"] == "drop"
+    assert (config.model.hidden_size, config.model.word_embed_size, config.model.ask_hidden_size, config.training.batch_size) == (128, 64, 128, 20)
+    assert config.episode.max_ask_budget == hp.max_ask_budget == 20 and config.episode.verbal_hard_repeats == "drop"
     assert read_vocab(original_run / "vocab.txt").tokens == original["vocab"]
     manifest = json.loads((original_run / "manifest.json").read_text())
     source = manifest["imported_from"]

@@ -18,13 +18,16 @@ from __future__ import annotations
 import contextlib
 import sys
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
 
 from vnla_tools.errors import DataError
 from vnla_tools.nav.sim import NUM_VIEWS, NavTables
+
+if TYPE_CHECKING:
+    from vnla_tools.agent.model import VNLAModel
 
 PRECISIONS = ("fp32", "bf16", "fp16")
 _AUTOCAST = {"bf16": torch.bfloat16, "fp16": torch.float16}
@@ -137,7 +140,7 @@ class CompiledOrEager:
         return self.eager(*args, **kwargs)
 
 
-def compile_decoder(model: torch.nn.Module, backend: str | Callable[..., Any] = "inductor") -> CompiledOrEager:
+def compile_decoder(model: VNLAModel, backend: str | Callable[..., Any] = "inductor") -> CompiledOrEager:
     """Route ``model.decode`` through ``torch.compile`` (dynamic shapes) with an eager fallback."""
     eager = model.decode
     try:

@@ -21,7 +21,7 @@ from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import open_feature_store
 from vnla_tools.io.panorama_regions import panorama_region_table
 from vnla_tools.io.tasks import check_viewpoints, read_tasks, resolve_task_file
-from vnla_tools.nav.sim import NUM_VIEWS, BatchSimulator, NavTables
+from vnla_tools.nav.sim import BatchSimulator, NavTables
 
 
 def file_sha256(path: Path) -> str:
@@ -114,7 +114,7 @@ class AgentData:
 
     def manifest(self, splits: Sequence[str]) -> dict[str, Any]:
         """Data manifest: the data root, the SHA-256 of every task file used (and a float16 feature store)."""
-        files = {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits}
+        files: dict[str, dict[str, Any]] = {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits}
         for s in splits:
             if self.mixes_original(s):
                 original = self.root.task_file(self.kind, s)

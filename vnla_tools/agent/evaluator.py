@@ -7,6 +7,7 @@ top-up episodes are rolled out but not recorded.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence

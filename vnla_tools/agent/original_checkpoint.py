@@ -29,7 +29,7 @@ import torch
 
 from vnla_tools import __version__
 from vnla_tools.agent.com_module import build_com_module, com_manifest
-from vnla_tools.agent.config import DEFAULTS, validate_config
+from vnla_tools.agent.config import DEFAULTS, AgentConfig
 from vnla_tools.agent.model import VNLAModel
 from vnla_tools.agent.vocab import Vocab
 from vnla_tools.errors import DataError
@@ -147,13 +147,13 @@ def detect_kind(state: dict[str, torch.Tensor]) -> str:
     return "vnla"
 
 
-def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Path | None = None) -> tuple[AgentConfig, dict[str, Any]]:
     """(toolkit config, mapping record) from the original hparams; an unsupported value is a DataError.
 
     ``com_matrix`` (VNLA_OC): the co-occurrence matrix file the run was trained with.
     """
     values = vars(hparams)
-    config = dict(DEFAULTS)
+    config: dict[str, Any] = dict(DEFAULTS)
     mapped: dict[str, str] = {}
     for name, value in values.items():
         if name in HPARAM_MAP:
@@ -198,7 +198,7 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Pat
         feat = int(config["img_feature_size"])
         config["com"] = {"path": str(Path(com_matrix).resolve()), "hidden_sizes": [feat // 2, feat // 4]}
     config["name"] = "imported"
-    validate_config(config, path)
+    typed = AgentConfig.from_dict(config, path)
     record = {
         "mapped": mapped,
         "ignored": {k: HPARAM_IGNORED[k] for k in values if k in HPARAM_IGNORED},
@@ -210,7 +210,7 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Pat
             **({"com": "the matrix file given; detection head D/2, D/4 as VNLA_OC builds it"} if com_matrix is not None else {}),
         },
     }
-    return config, record
+    return typed, record
 
 
 def weight_table(kind: str) -> tuple[tuple[str, str], ...]:
@@ -266,9 +266,9 @@ def map_optimizer(optim: dict[str, Any], state: dict[str, torch.Tensor], model: 
     return {"state": dict(sorted(per_param.items())), "param_groups": [group]}
 
 
-def _check_vocab(vocab: Vocab, root: DataRoot, config: dict[str, Any], path: Path) -> None:
+def _check_vocab(vocab: Vocab, root: DataRoot, config: AgentConfig, path: Path) -> None:
     """The checkpoint's vocabulary must begin with the data root's train vocabulary, word for word."""
-    train = root.path / config["task_kind"] / "train_vocab.txt"
+    train = root.path / config.data.task_kind / "train_vocab.txt"
     if not train.exists():
         return
     words = [w for w in train.read_text().split("\n") if w]
@@ -336,11 +336,11 @@ def import_checkpoint(
     vocab = Vocab(vocab_tokens)
     if root is not None:
         _check_vocab(vocab, root, config, path)
-    model = VNLAModel(config, len(vocab), build_com_module(config, root))
+    model = VNLAModel(config, len(vocab), build_com_module(config.com.settings, config.model.img_feature_size, config.model.dropout_ratio, root))
     weights, unused = map_weights(state, model, path, kind)
     model.load_state_dict(weights)
     optimizer = map_optimizer(raw["optim_state_dict"], state, model, path, kind)
-    torch.optim.Adam(model.parameters(), lr=config["lr"], weight_decay=config["weight_decay"]).load_state_dict(optimizer)
+    torch.optim.Adam(model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay).load_state_dict(optimizer)
     iteration = raw["iter"]
     if not isinstance(iteration, int) or iteration < 0:
         raise DataError("iter is not a non-negative integer", path=path, field="iter")
@@ -352,7 +352,7 @@ def import_checkpoint(
         "hparam_mapping": record,
         "weights": [{"original": o, "toolkit": t, "shape": list(weights[t].shape)} for o, t in weight_table(kind)],
         "unused_weights": {name: {"shape": list(t.shape), "why": "the original rollout discards the encoder's final state"} for name, t in unused.items()},
-        "seed": config["seed"],
+        "seed": config.training.seed,
         "tool_version": __version__,
     }
     if root is not None:
@@ -363,7 +363,7 @@ def import_checkpoint(
         "optimizer": optimizer,
         "iteration": iteration,
         "best": best,
-        "config": config,
+        "config": config.to_dict(),
         "vocab": vocab.tokens,
         "version": __version__,
         "manifest": manifest,
@@ -373,7 +373,7 @@ def import_checkpoint(
     return manifest
 
 
-def _write_run(out: Path, config: dict[str, Any], vocab: Vocab, ckpt: dict[str, Any], manifest: dict[str, Any], role: str | None) -> None:
+def _write_run(out: Path, config: AgentConfig, vocab: Vocab, ckpt: dict[str, Any], manifest: dict[str, Any], role: str | None) -> None:
     """Build the run folder beside ``out`` and rename it into place (no half-written folder)."""
     from vnla_tools.agent.checkpoint import save_checkpoint
     from vnla_tools.agent.vocab import write_vocab
@@ -384,7 +384,7 @@ def _write_run(out: Path, config: dict[str, Any], vocab: Vocab, ckpt: dict[str, 
         mask = os.umask(0)
         os.umask(mask)
         os.chmod(tmp, 0o777 & ~mask)  # mkdtemp makes 0700; the run folder gets the usual permissions
-        write_json(tmp / "config.json", config)
+        write_json(tmp / "config.json", config.to_dict())
         write_vocab(vocab, tmp / "vocab.txt")
         write_json(tmp / "manifest.json", manifest)
         save_checkpoint(ckpt, tmp / "checkpoints" / "last.pt")

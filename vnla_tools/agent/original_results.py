@@ -19,7 +19,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from vnla_tools.agent.config import DEFAULTS
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.data import AgentData, file_sha256
 from vnla_tools.agent.evaluator import episode_row, episodes_frame, write_results
 from vnla_tools.errors import DataError
@@ -123,9 +123,8 @@ def score_results(
     results, tasks_file = Path(results), Path(tasks_file)
     items = read_results(results)
     split = split or tasks_file.stem.split("_", 1)[-1]
-    config = dict(DEFAULTS)
-    if radius is not None:
-        config["success_radius"] = radius
+    config = AgentConfig() if radius is None else AgentConfig().replace(success_radius=radius)
+    scoring = config.scoring()
     data = AgentData(root, config, {split: tasks_file})
     tasks = {t.instr_id: t for t in data.tasks(split)}
     seen: dict[str, int] = {}
@@ -140,7 +139,7 @@ def score_results(
     if missing:
         raise DataError(f"{len(missing)} tasks of {tasks_file} have no results item (first: {missing[0]})", path=results, field="instr_id")
     data.load_scans([split])
-    has_train = root.task_file(config["task_kind"], "train").exists()  # evaluation time budgets need the train split
+    has_train = root.task_file(config.data.task_kind, "train").exists()  # evaluation time budgets need the train split
     ordered = [tasks[str(item["instr_id"])] for item in items]
     budgets = data.time_budgets(ordered, "eval") if has_train else [-1] * len(ordered)
     rows = []
@@ -162,7 +161,7 @@ def score_results(
         if len(bad):
             t = int(bad[0])
             raise DataError(f"{where}: step {t} {traj[t][0]} -> {traj[t + 1][0]} is not an edge of scan {task.scan}", field="trajectory")
-        rows.append(episode_row(data, task, ix, _record(item, where, budget), split, seed, policy))
+        rows.append(episode_row(data, task, ix, _record(item, where, budget), split, seed, policy, scoring))
     check_trajectory_edges(episodes_frame(rows), data.graphs)
     info = {
         "split": split,
@@ -172,4 +171,4 @@ def score_results(
         "tasks_file": str(tasks_file),
         "original_ask_stats": ask_stats(items),
     }
-    return write_results(rows, Path(out_dir), config["success_radius"], info)
+    return write_results(rows, Path(out_dir), scoring, info)

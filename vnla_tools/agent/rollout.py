@@ -141,7 +141,6 @@ class Rollout(nn.Module):
                 allowed_t = torch.from_numpy(nav_allowed).to(dev)
                 out1 = model.decode(a_in, torch.from_numpy(prev_ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t, budget=budget)
                 nav_dist = out1.nav_softmax.detach().float().cpu().numpy()
-                own = None
             else:
                 own = self._reference_actions(batch, mode.nav_policy, targets, nav_allowed, rng)
                 nav_dist = np.eye(len(self.nav_classes))[np.maximum(self.to_class[own], 0)]

@@ -13,7 +13,7 @@ import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
@@ -170,8 +170,14 @@ def eval_time_budget(task: AgentTask, table: dict[tuple[str, ...], float], max_e
     return min(max_episode_length, py_round(table[task.budget_key]))
 
 
+class UniformDraws(Protocol):
+    """A source of U(0, 1) draws: ``numpy.random.Generator`` or a stand-in with the same ``random(n)``."""
+
+    def random(self, size: int, /) -> Any: ...
+
+
 def help_budgets(
-    traj_len: np.ndarray, query_ratio: float, n_subgoal_steps: int, rng: np.random.Generator, max_ask_budget: int
+    traj_len: np.ndarray, query_ratio: float, n_subgoal_steps: int, rng: UniformDraws, max_ask_budget: int
 ) -> np.ndarray:
     """max_queries = ⌊q⌋ + [U < q − ⌊q⌋], q = query_ratio·traj_len/k, one U per episode from ``rng``."""
     q = query_ratio * np.asarray(traj_len, dtype=np.float64) / n_subgoal_steps

@@ -178,7 +178,7 @@ def _check_budgets(setup: _Setup, report: TrainCheckReport) -> None:
 
 
 def _check_encoding(setup: _Setup, encoding: dict[str, Any], texts: list[str], step: int | None, report: TrainCheckReport) -> None:
-    ids, lengths = setup.vocab.encode(texts, setup.config["max_input_length"])
+    ids, lengths = setup.vocab.encode(texts, setup.config.data.max_input_length)
     for r, text in enumerate(texts):
         report.equal("oracles", step, r, "instruction", text, encoding["instructions"][r])
         n = int(lengths[r])
@@ -360,7 +360,7 @@ def replay_model(setup: _Setup, report: TrainCheckReport) -> None:
 
 def check_train(capture_path: Path, run_dir: Path, root: DataRoot) -> TrainCheckReport:
     """Replay a captured original training iteration through the toolkit (see module docstring)."""
-    if run_config(Path(run_dir))["reencode"] != "all":
+    if run_config(Path(run_dir)).episode.reencode != "all":
         raise DataError("the run re-encodes only the changed rows; the original re-encodes all (config reencode: all)", path=run_dir, field="reencode")
     capture = read_capture(Path(capture_path))
     setup = _Setup(capture, Path(run_dir), root)

@@ -455,17 +455,17 @@ def generate_original_tasks(
     jobs = house_jobs(root, kinds, sizes, seed, rules)
     results = run_jobs(jobs, workers, progress)
     houses = {split: sorted(root.split_scans(SPLIT_ROLE[split])) for split in TASK_SPLITS}
-    out = GenerationResult(files={}, counts={}, requested={}, houses=houses)
+    result = GenerationResult(files={}, counts={}, requested={}, houses=houses)
     for kind in kinds:
         mine = [r for r in results if r.kind == kind]
         per_split = assemble(mine, kind)
         requested = {split: sizes[split] * len(houses[split]) for split in TASK_SPLITS}
         stats = split_statistics(per_split, {s: len(h) for s, h in houses.items()}, requested)
-        out.files[kind] = write_kind(target, kind, per_split, stats, _manifest(kind, seed, sizes, rules, mine))
-        out.counts[kind] = {split: len(per_split[split]) for split in TASK_SPLITS}
-        out.requested[kind] = requested
-        out.stats[kind] = statistics_markdown(stats, f"{kind} datasets")
-    return out
+        result.files[kind] = write_kind(target, kind, per_split, stats, _manifest(kind, seed, sizes, rules, mine))
+        result.counts[kind] = {split: len(per_split[split]) for split in TASK_SPLITS}
+        result.requested[kind] = requested
+        result.stats[kind] = statistics_markdown(stats, f"{kind} datasets")
+    return result
 
 
 def parse_sizes(text: str | None, scale: float = DEFAULT_SCALE) -> dict[str, int]:
