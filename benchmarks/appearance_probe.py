@@ -62,8 +62,11 @@ def probe(store: FeatureStore, train: Views, tests: dict[str, Views]) -> dict[st
         present = store.labels_in_view(*views)
         room_acc = float((predict(w_room, xs).argmax(axis=1) == truth).mean())
         guess = predict(w_obj, xs) > 0.5
-        balanced = [0.5 * (guess[y, j].mean() + (~guess[~y, j]).mean())
-                    for j, y in ((j, present[:, label]) for j, label in enumerate(common)) if y.any() and not y.all()]
+        balanced = [
+            0.5 * (guess[y, j].mean() + (~guess[~y, j]).mean())
+            for j, y in ((j, present[:, label]) for j, label in enumerate(common))
+            if y.any() and not y.all()
+        ]
         scores[name] = (room_acc, float(np.mean(balanced)))
     return scores
 
@@ -92,7 +95,9 @@ def main() -> None:
             manifest_path.write_text(json.dumps(content))
             results[label] = probe(open_feature_store(root), train, {"seen": seen, "unseen": unseen})
     print(f"{args.houses} houses, seed {args.seed}, D = {args.dim}; appearance {manifest['appearance']}")
-    print(f"{'features':14s} {'room seen':>10s} {'unseen':>7s} {'ratio':>6s} {'object seen':>12s} {'unseen':>7s} {'ratio':>6s}")
+    print(
+        f"{'features':14s} {'room seen':>10s} {'unseen':>7s} {'ratio':>6s} {'object seen':>12s} {'unseen':>7s} {'ratio':>6s}"
+    )
     for label, scores in results.items():
         (rs, os_), (ru, ou) = scores["seen"], scores["unseen"]
         print(f"{label:14s} {rs:10.3f} {ru:7.3f} {ru / rs:6.3f} {os_:12.3f} {ou:7.3f} {ou / os_:6.3f}")

@@ -56,19 +56,43 @@ def synthetic_houses(seed: int, n_houses: int = N_HOUSES) -> list[House]:
         region = np.repeat(np.arange(n_regions), per_region)
         n_objects = len(region)
         zeros = np.zeros(n_objects)
-        houses.append(House(
-            name=f"synthetic{h:02d}",
-            levels=pd.DataFrame({"num_regions": [0], "label": [""], **{c: [0.0] for c in
-                                 ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")}}),
-            regions=pd.DataFrame({"level": np.zeros(n_regions, dtype=np.int64),
-                                  "label": rng.choice(letters, n_regions), **{c: np.zeros(n_regions) for c in
-                                  ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi", "height")}}),
-            categories=pd.DataFrame({"category_mapping_index": mapping, "category_mapping_name": ["x"] * len(mapping),
-                                     "mpcat40_index": np.ones(len(mapping), dtype=np.int64),
-                                     "mpcat40_name": ["x"] * len(mapping)}),
-            objects=pd.DataFrame({"region": region, "category": rng.integers(0, len(mapping), n_objects),
-                                  **{f"{v}{a}": zeros for v in ("c", "a0", "a1", "r") for a in "xyz"}}),
-        ))
+        houses.append(
+            House(
+                name=f"synthetic{h:02d}",
+                levels=pd.DataFrame(
+                    {
+                        "num_regions": [0],
+                        "label": [""],
+                        **{c: [0.0] for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")},
+                    }
+                ),
+                regions=pd.DataFrame(
+                    {
+                        "level": np.zeros(n_regions, dtype=np.int64),
+                        "label": rng.choice(letters, n_regions),
+                        **{
+                            c: np.zeros(n_regions)
+                            for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi", "height")
+                        },
+                    }
+                ),
+                categories=pd.DataFrame(
+                    {
+                        "category_mapping_index": mapping,
+                        "category_mapping_name": ["x"] * len(mapping),
+                        "mpcat40_index": np.ones(len(mapping), dtype=np.int64),
+                        "mpcat40_name": ["x"] * len(mapping),
+                    }
+                ),
+                objects=pd.DataFrame(
+                    {
+                        "region": region,
+                        "category": rng.integers(0, len(mapping), n_objects),
+                        **{f"{v}{a}": zeros for v in ("c", "a0", "a1", "r") for a in "xyz"},
+                    }
+                ),
+            )
+        )
     return houses
 
 
@@ -197,10 +221,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="runs of each side; the best time counts")
-    parser.add_argument("--world", choices=["make", "synthetic"], default="make",
-                        help="houses from make_world (written and read back as .house files) or built in memory")
-    parser.add_argument("--data", type=Path, default=None,
-                        help="read the houses of this data root instead (e.g. /tmp/scale/root: make_world 90, seed 0)")
+    parser.add_argument(
+        "--world",
+        choices=["make", "synthetic"],
+        default="make",
+        help="houses from make_world (written and read back as .house files) or built in memory",
+    )
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="read the houses of this data root instead (e.g. /tmp/scale/root: make_world 90, seed 0)",
+    )
     args = parser.parse_args()
 
     if args.data is not None:
@@ -218,14 +250,18 @@ def main() -> None:
     for variant in fast:
         worst = float(np.max(np.abs(fast[variant] - np.asarray(slow[variant]))))
         worst_strong = float(np.max(np.abs(fast[variant] - strong[variant])))
-        print(f"  {variant}: {fast[variant].shape[0]}x{fast[variant].shape[1]}, max |toolkit - loop| = {worst:.2e}, "
-              f"max |toolkit - strong| = {worst_strong:.2e}")
+        print(
+            f"  {variant}: {fast[variant].shape[0]}x{fast[variant].shape[1]}, max |toolkit - loop| = {worst:.2e}, "
+            f"max |toolkit - strong| = {worst_strong:.2e}"
+        )
         assert worst < 1e-6 and worst_strong < 1e-6, f"{variant} differs from a baseline"
     print(f"toolkit (com+ro+ws, pmi): {fast_time:.3f} s")
     print(f"strong baseline (counting loops + numpy PMI + one product for WS): {strong_time:.3f} s")
     print(f"seed-script baseline (loops, pairwise n_similarity): {loop_time:.3f} s")
-    print(f"speed-up vs the seed-script baseline: {loop_time / fast_time:.1f}x (target >= 20x); "
-          f"vs the strong baseline: {strong_time / fast_time:.1f}x (best of {args.repeats} each; GloVe load excluded)")
+    print(
+        f"speed-up vs the seed-script baseline: {loop_time / fast_time:.1f}x (target >= 20x); "
+        f"vs the strong baseline: {strong_time / fast_time:.1f}x (best of {args.repeats} each; GloVe load excluded)"
+    )
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ def plain_read(path: Path) -> float:
 def read_every_row(matrix: np.ndarray) -> float:
     total = 0.0
     for lo in range(0, len(matrix), 36 * 256):
-        total += float(np.asarray(matrix[lo:lo + 36 * 256], dtype=np.float32).sum(dtype=np.float64))
+        total += float(np.asarray(matrix[lo : lo + 36 * 256], dtype=np.float32).sum(dtype=np.float64))
     return total
 
 
@@ -83,8 +83,10 @@ def main() -> None:
         start, cpu = time.perf_counter(), time.process_time()
         reference = original_reader(tsv)
         naive, naive_cpu = time.perf_counter() - start, time.process_time() - cpu
-        print(f"original reader (csv + base64 into a dict, {len(reference):,} rows in RAM): {naive:.1f} s "
-              f"({naive_cpu:.1f} s CPU)")
+        print(
+            f"original reader (csv + base64 into a dict, {len(reference):,} rows in RAM): {naive:.1f} s "
+            f"({naive_cpu:.1f} s CPU)"
+        )
     shutil.rmtree(args.cache, ignore_errors=True)
     for dtype in args.dtype.split(","):
         start, cpu = time.perf_counter(), time.process_time()
@@ -100,18 +102,26 @@ def main() -> None:
         if reference:
             names = list(again.key_row)
             for name in names[:: max(1, len(names) // 200)]:
-                got = np.asarray(again.matrix[again.key_row[name]:again.key_row[name] + 36], dtype=np.float32)
+                got = np.asarray(again.matrix[again.key_row[name] : again.key_row[name] + 36], dtype=np.float32)
                 if dtype == "float32":
                     assert np.array_equal(got, reference[name]), name
                 else:
                     assert np.allclose(got, reference[name], rtol=1e-3, atol=1e-4), name
-        ratio = f"; {naive / first:.2f}x the original reader's speed ({naive_cpu / first_cpu:.2f}x in CPU time)" if naive else ""
-        print(f"toolkit {dtype}: first open (convert + validate + graph check) {first:.1f} s ({first_cpu:.1f} s CPU) -> "
-              f"{npy_size / 1e9:.2f} GB .npy{ratio}")
+        ratio = (
+            f"; {naive / first:.2f}x the original reader's speed ({naive_cpu / first_cpu:.2f}x in CPU time)"
+            if naive
+            else ""
+        )
+        print(
+            f"toolkit {dtype}: first open (convert + validate + graph check) {first:.1f} s ({first_cpu:.1f} s CPU) -> "
+            f"{npy_size / 1e9:.2f} GB .npy{ratio}"
+        )
         print(f"toolkit {dtype}: later open {reopen:.2f} s, reading every row of the memory map {read_all:.1f} s")
         del store, again
-    print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB "
-          f"(the original reader's dict included)")
+    print(
+        f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB "
+        f"(the original reader's dict included)"
+    )
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ sys.path.insert(0, str(REPO))
 
 from vnla_tools.io.connectivity import NavGraph  # noqa: E402
 from vnla_tools.io.dataroot import DataRoot  # noqa: E402
-from vnla_tools.tasks.mp_common import REASON_CODE, START_ADJACENT, GOAL_ADJACENT, WINDOW, HouseContext, group_houses  # noqa: E402
+from vnla_tools.tasks.mp_common import GOAL_ADJACENT, REASON_CODE, START_ADJACENT, WINDOW, HouseContext, group_houses  # noqa: E402
 from vnla_tools.tasks.mp_explicit import evaluate, explicit_tasks  # noqa: E402
 from vnla_tools.tasks.multipriority import MpOptions, generate_mp, load_graphs_for, load_source  # noqa: E402
 
@@ -173,8 +173,10 @@ def main() -> None:
     cpu = time.process_time() - cpu0
     row = next(r for r in result.stats if r.get("unit") == "train")
     tasks, candidates = result.counts["train"], row["candidates"]
-    print(f"project: explicit train, {tasks:,} tasks from {candidates:,} candidates in {row['houses']} houses: "
-          f"{wall:.1f} s wall ({cpu:.1f} s CPU in this process, workers={args.workers}) -> {tasks / wall:,.0f} tasks/s")
+    print(
+        f"project: explicit train, {tasks:,} tasks from {candidates:,} candidates in {row['houses']} houses: "
+        f"{wall:.1f} s wall ({cpu:.1f} s CPU in this process, workers={args.workers}) -> {tasks / wall:,.0f} tasks/s"
+    )
 
     # Baseline on a sample of the candidates the project evaluated (first candidates of each house).
     path = root.task_file("asknav", "train")
@@ -219,32 +221,42 @@ def main() -> None:
     json.dumps(built, indent=4, sort_keys=True)
     write_wall = (time.perf_counter() - t) / len(built) * tasks
     write_cpu = (time.process_time() - c) / len(built) * tasks
-    print(f"baseline: {total} sampled candidates in {base_time:.1f} s wall ({base_cpu:.1f} s CPU) = "
-          f"{per_candidate * 1e3:.1f} ms per candidate; extrapolated to {candidates:,} candidates: "
-          f"{estimate:,.0f} s wall, {estimate_cpu:,.0f} s CPU, plus json.dumps(indent=4) of {tasks:,} tasks "
-          f"{write_wall:,.0f} s wall (sampled on {len(built)} tasks; not run in full: extrapolated)")
+    print(
+        f"baseline: {total} sampled candidates in {base_time:.1f} s wall ({base_cpu:.1f} s CPU) = "
+        f"{per_candidate * 1e3:.1f} ms per candidate; extrapolated to {candidates:,} candidates: "
+        f"{estimate:,.0f} s wall, {estimate_cpu:,.0f} s CPU, plus json.dumps(indent=4) of {tasks:,} tasks "
+        f"{write_wall:,.0f} s wall (sampled on {len(built)} tasks; not run in full: extrapolated)"
+    )
     print(f"baseline agrees with the project on {agree}/{total} sampled candidates")
     # The strong baseline's per-scan path tables serve every candidate of the scan: their cost is
     # counted once per house of the project's run, the candidate checks per candidate.
     n_houses = len(sample)
     strong_estimate = strong_time / total * candidates + setup_wall / n_houses * row["houses"]
     strong_estimate_cpu = strong_cpu / total * candidates + setup_cpu / n_houses * row["houses"]
-    print(f"strong baseline (paths precomputed once per scan): {total} sampled candidates in {strong_time:.1f} s wall "
-          f"({strong_cpu:.1f} s CPU) plus {setup_wall:.1f} s wall ({setup_cpu:.1f} s CPU) of path tables for {n_houses} "
-          f"houses; extrapolated: {strong_estimate:,.0f} s wall, {strong_estimate_cpu:,.0f} s CPU; agrees with the "
-          f"project on {agree_strong}/{total}")
-    print(f"speed-up end to end: {(estimate + write_wall) / wall:,.0f}x wall, {(estimate_cpu + write_cpu) / max(cpu, 1e-9):,.0f}x CPU; "
-          f"candidate checks alone vs the project's whole run: {estimate / wall:,.0f}x wall, {estimate_cpu / max(cpu, 1e-9):,.0f}x CPU "
-          f"(target >= 20x; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-    print(f"speed-up vs the strong baseline end to end: {(strong_estimate + write_wall) / wall:,.1f}x wall, "
-          f"{(strong_estimate_cpu + write_cpu) / max(cpu, 1e-9):,.1f}x CPU; candidate checks alone: "
-          f"{strong_estimate / wall:,.1f}x wall")
+    print(
+        f"strong baseline (paths precomputed once per scan): {total} sampled candidates in {strong_time:.1f} s wall "
+        f"({strong_cpu:.1f} s CPU) plus {setup_wall:.1f} s wall ({setup_cpu:.1f} s CPU) of path tables for {n_houses} "
+        f"houses; extrapolated: {strong_estimate:,.0f} s wall, {strong_estimate_cpu:,.0f} s CPU; agrees with the "
+        f"project on {agree_strong}/{total}"
+    )
+    print(
+        f"speed-up end to end: {(estimate + write_wall) / wall:,.0f}x wall, {(estimate_cpu + write_cpu) / max(cpu, 1e-9):,.0f}x CPU; "
+        f"candidate checks alone vs the project's whole run: {estimate / wall:,.0f}x wall, {estimate_cpu / max(cpu, 1e-9):,.0f}x CPU "
+        f"(target >= 20x; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+    )
+    print(
+        f"speed-up vs the strong baseline end to end: {(strong_estimate + write_wall) / wall:,.1f}x wall, "
+        f"{(strong_estimate_cpu + write_cpu) / max(cpu, 1e-9):,.1f}x CPU; candidate checks alone: "
+        f"{strong_estimate / wall:,.1f}x wall"
+    )
     if args.all_splits:
         wall0 = time.perf_counter()
         full = generate_mp(root, MpOptions(task_type="explicit", workers=args.workers), progress=False)
         wall = time.perf_counter() - wall0
-        print(f"whole explicit dataset (all splits, {sum(full.counts.values()):,} tasks): {wall:.1f} s wall "
-              f"(target < 180 s; machine load average {os.getloadavg()[0]:.1f})")
+        print(
+            f"whole explicit dataset (all splits, {sum(full.counts.values()):,} tasks): {wall:.1f} s wall "
+            f"(target < 180 s; machine load average {os.getloadavg()[0]:.1f})"
+        )
 
 
 def _valid(house, count: int) -> list[tuple]:

@@ -68,8 +68,9 @@ def main() -> None:
     t_nx = t_json + t_build + t_nx_apsp
     print(f"scans {len(graphs)}, graph nodes {nodes}, edges {edges_total}, best of {args.repeat}")
     print(f"vnla load_graphs (read+parse+validate+all-pairs):       {t_vnla:8.3f} s")
-    print(f"networkx (read+parse {t_json:.3f} + build {t_build:.3f} + all_pairs_dijkstra {t_nx_apsp:.3f}): "
-          f"{t_nx:8.3f} s")
+    print(
+        f"networkx (read+parse {t_json:.3f} + build {t_build:.3f} + all_pairs_dijkstra {t_nx_apsp:.3f}): {t_nx:8.3f} s"
+    )
     print(f"ratio networkx / vnla, whole load:                       {t_nx / t_vnla:8.1f}x")
     print(f"all-pairs step only: vnla {t_apsp:.3f} s, networkx {t_nx_apsp:.3f} s, ratio {t_nx_apsp / t_apsp:.1f}x")
 

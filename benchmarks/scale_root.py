@@ -29,7 +29,9 @@ from vnla_tools.io.features import REAL_TSV  # noqa: E402
 MARKER = "scale_root.json"
 
 
-def build_scale_root(out: Path, houses: int = 90, scale: float = 0.05, seed: int = 0, workers: int | None = None) -> dict:
+def build_scale_root(
+    out: Path, houses: int = 90, scale: float = 0.05, seed: int = 0, workers: int | None = None
+) -> dict:
     """Build (or reuse) the full-size root at ``out``; returns its description (also in ``out/scale_root.json``)."""
     from vnla_tools.tasks.original import generate_original_tasks, vnla_tasks_per_house
     from vnla_tools.world.make import make_world
@@ -46,8 +48,14 @@ def build_scale_root(out: Path, houses: int = 90, scale: float = 0.05, seed: int
         times["make_world_s"] = round(time.perf_counter() - start, 1)
     if not root.task_file("asknav", "train").exists():
         start = time.perf_counter()
-        generate_original_tasks(root, seed=seed, kinds=["asknav"], tasks_per_house=vnla_tasks_per_house(scale),
-                                workers=workers, progress=False)
+        generate_original_tasks(
+            root,
+            seed=seed,
+            kinds=["asknav"],
+            tasks_per_house=vnla_tasks_per_house(scale),
+            workers=workers,
+            progress=False,
+        )
         times["gen_tasks_s"] = round(time.perf_counter() - start, 1)
     shutil.rmtree(root.features_dir / "synthetic", ignore_errors=True)
     tsv = root.features_dir / REAL_TSV

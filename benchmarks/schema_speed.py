@@ -16,8 +16,9 @@ import argparse
 import importlib.util
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -36,7 +37,9 @@ def _time(check: Callable[[Any], Any], items: list[Any], repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", type=Path, required=True, help="A task JSON file (e.g. a multi-priority train file).")
+    parser.add_argument(
+        "--tasks", type=Path, required=True, help="A task JSON file (e.g. a multi-priority train file)."
+    )
     parser.add_argument("--items", type=int, default=0, help="Repeat the file's items up to this many (0: as is).")
     parser.add_argument("--sample", type=int, default=2000, help="Items jsonschema is timed on.")
     parser.add_argument("--repeats", type=int, default=3, help="Best of this many passes.")

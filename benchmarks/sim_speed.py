@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.dataroot import resolve_data_root
+from vnla_tools.io.connectivity import NavGraph, load_graphs
 from vnla_tools.nav.sim import CANDIDATE_COS, BatchSimulator
 from vnla_tools.nav.teacher import teacher_trajectories_batch, teacher_trajectory
 
@@ -73,7 +73,9 @@ class PyEpisode:
         self.nav = self._navigable()
 
 
-def starts(graphs: dict[str, NavGraph], batch: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def starts(
+    graphs: dict[str, NavGraph], batch: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     scans = list(graphs)
     scan_ix = rng.integers(len(scans), size=batch)
     vps = np.array([rng.choice(np.flatnonzero(graphs[scans[s]].included)) for s in scan_ix])
@@ -102,8 +104,18 @@ def time_array(sim: BatchSimulator, start: tuple, actions: list[np.ndarray], rea
     if read:
         for a in actions:
             sim.make_actions(a)
-            (sim.viewpoint_ix, sim.view_index, sim.heading, sim.elevation, sim.nav_ix, sim.nav_count,  # noqa: B018
-             sim.nav_mask, sim.nav_rel_heading, sim.nav_rel_elevation, sim.nav_rel_distance)  # reads every array
+            _ = (  # reads every array
+                sim.viewpoint_ix,
+                sim.view_index,
+                sim.heading,
+                sim.elevation,
+                sim.nav_ix,
+                sim.nav_count,
+                sim.nav_mask,
+                sim.nav_rel_heading,
+                sim.nav_rel_elevation,
+                sim.nav_rel_distance,
+            )
     else:
         for a in actions:
             sim.make_actions(a)
@@ -139,7 +151,9 @@ def teacher_tasks(graphs: dict[str, NavGraph], n: int, rng: np.random.Generator)
     return scans, starts_, headings, goal_sets
 
 
-def time_teacher(graphs: dict[str, NavGraph], sim: BatchSimulator, n: int, n_single: int, rng: np.random.Generator) -> None:
+def time_teacher(
+    graphs: dict[str, NavGraph], sim: BatchSimulator, n: int, n_single: int, rng: np.random.Generator
+) -> None:
     """Teacher rollouts per second: one batch vs one call per trajectory (same tasks, same results)."""
     scans, starts_, headings, goal_sets = teacher_tasks(graphs, n, rng)
     t0 = time.perf_counter()
@@ -149,15 +163,22 @@ def time_teacher(graphs: dict[str, NavGraph], sim: BatchSimulator, n: int, n_sin
     single = [teacher_trajectory(graphs[scans[i]], starts_[i], headings[i], goal_sets[i][0]) for i in range(n_single)]
     t_single = time.perf_counter() - t0
     t0 = time.perf_counter()
-    reused = [teacher_trajectories_batch(sim, scans[i : i + 1], starts_[i : i + 1], headings[i : i + 1], goal_sets[i : i + 1])[0] for i in range(n_single)]
+    reused = [
+        teacher_trajectories_batch(
+            sim, scans[i : i + 1], starts_[i : i + 1], headings[i : i + 1], goal_sets[i : i + 1]
+        )[0]
+        for i in range(n_single)
+    ]
     t_reused = time.perf_counter() - t0
     if single != batch[:n_single] or reused != single:
         raise SystemExit("batched and one-by-one teacher rollouts disagree")
     actions = sum(len(a) for a, _ in batch)
-    print(f"teacher: {n} rollouts ({actions} actions) in one batch: {n / t_batch:,.0f} rollouts/s; "
-          f"one by one: {n_single / t_single:,.0f} rollouts/s (teacher_trajectory), "
-          f"{n_single / t_reused:,.0f} rollouts/s (reused simulator); "
-          f"batch speed-up {t_single / n_single * n / t_batch:.0f}x / {t_reused / n_single * n / t_batch:.0f}x")
+    print(
+        f"teacher: {n} rollouts ({actions} actions) in one batch: {n / t_batch:,.0f} rollouts/s; "
+        f"one by one: {n_single / t_single:,.0f} rollouts/s (teacher_trajectory), "
+        f"{n_single / t_reused:,.0f} rollouts/s (reused simulator); "
+        f"batch speed-up {t_single / n_single * n / t_batch:.0f}x / {t_reused / n_single * n / t_batch:.0f}x"
+    )
 
 
 def main() -> None:
@@ -170,12 +191,16 @@ def main() -> None:
     graphs = load_graphs(resolve_data_root(args.data))
     t0 = time.perf_counter()
     sim = BatchSimulator(graphs)
-    print(f"{len(graphs)} scans, {sum(g.num_viewpoints for g in graphs.values())} viewpoints, K = {sim.K}; "
-          f"tables built in {time.perf_counter() - t0:.2f} s")
+    print(
+        f"{len(graphs)} scans, {sum(g.num_viewpoints for g in graphs.values())} viewpoints, K = {sim.K}; "
+        f"tables built in {time.perf_counter() - t0:.2f} s"
+    )
     rng = np.random.default_rng(args.seed)
     py_scans = [PyScan(graphs[s]) for s in sim.scans]
     plan = {1: (20000, 5000), 100: (4000, 100), 1000: (1000, 20)}  # batch -> (array steps, baseline steps)
-    print(f"{'batch':>6} {'array steps/s':>14} {'+ read arrays':>14} {'python steps/s':>15} {'ratio':>7} {'ratio(read)':>12}")
+    print(
+        f"{'batch':>6} {'array steps/s':>14} {'+ read arrays':>14} {'python steps/s':>15} {'ratio':>7} {'ratio(read)':>12}"
+    )
     for batch, (steps, base_steps) in plan.items():
         start = starts(graphs, batch, rng)
         sim.new_episodes_ix(start[0], start[1], start[2] * INC)
@@ -193,7 +218,9 @@ def main() -> None:
         if final != sim.viewpoint_ix.tolist():
             raise SystemExit("baseline and BatchSimulator disagree")
         fast, fast_read, slow = steps * batch / best[0], steps * batch / best[1], base_steps * batch / best[2]
-        print(f"{batch:>6} {fast:>14,.0f} {fast_read:>14,.0f} {slow:>15,.0f} {fast / slow:>6.1f}x {fast_read / slow:>11.1f}x")
+        print(
+            f"{batch:>6} {fast:>14,.0f} {fast_read:>14,.0f} {slow:>15,.0f} {fast / slow:>6.1f}x {fast_read / slow:>11.1f}x"
+        )
     time_teacher(graphs, sim, args.teacher, 200, rng)
 
 

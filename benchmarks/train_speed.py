@@ -88,8 +88,9 @@ def main() -> None:
     data = AgentData(root, config)
     data.load_scans(["train"])
     start = time.perf_counter()
-    trainer = Trainer(config, data, data.build_vocab(), device, accel=AccelOptions(precision=args.precision,
-                                                                                   compile=args.compile))
+    trainer = Trainer(
+        config, data, data.build_vocab(), device, accel=AccelOptions(precision=args.precision, compile=args.compile)
+    )
     setup = time.perf_counter() - start
     clock = Clock(device)
     model = trainer.model
@@ -130,28 +131,44 @@ def main() -> None:
     per_iter = total / args.iters
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
     store = type(getattr(trainer.features, "store", trainer.features)).__name__
-    print(f"config {config.name} (hidden {config.model.hidden_size}, features {config.model.img_feature_size}), batch "
-          f"{args.batch}, {args.iters} iterations, device {name}, precision {args.precision}, compile {args.compile}, "
-          f"threads {args.threads}")
-    print(f"features: {type(trainer.features).__name__} over {store} ({args.features_dtype}); set-up {setup:.1f} s, "
-          f"first iteration {warm:.1f} s")
-    print(f"iterations/s: {args.iters / total:.3f}  ({per_iter * 1000:.1f} ms per iteration; process CPU time "
-          f"{cpu[True] / args.iters * 1000:.1f} ms per iteration)")
+    print(
+        f"config {config.name} (hidden {config.model.hidden_size}, features {config.model.img_feature_size}), batch "
+        f"{args.batch}, {args.iters} iterations, device {name}, precision {args.precision}, compile {args.compile}, "
+        f"threads {args.threads}"
+    )
+    print(
+        f"features: {type(trainer.features).__name__} over {store} ({args.features_dtype}); set-up {setup:.1f} s, "
+        f"first iteration {warm:.1f} s"
+    )
+    print(
+        f"iterations/s: {args.iters / total:.3f}  ({per_iter * 1000:.1f} ms per iteration; process CPU time "
+        f"{cpu[True] / args.iters * 1000:.1f} ms per iteration)"
+    )
     print(f"model forward/backward/optimizer: {inside / args.iters * 1000:.1f} ms per iteration")
-    print(f"fraction outside the model (env, oracles, features): {outside:.3f}  (target < 0.20: {'met' if outside < 0.2 else 'NOT met'})")
-    print(f"projected {FULL_RUN:,} iterations: {per_iter * FULL_RUN / 3600:.2f} h (target < 8 h on one H100; "
-          f"validation not included)")
+    print(
+        f"fraction outside the model (env, oracles, features): {outside:.3f}  (target < 0.20: {'met' if outside < 0.2 else 'NOT met'})"
+    )
+    print(
+        f"projected {FULL_RUN:,} iterations: {per_iter * FULL_RUN / 3600:.2f} h (target < 8 h on one H100; "
+        f"validation not included)"
+    )
     if not args.no_reference:
-        print(f"reference path (pass 1 records its graph): {reference / args.iters * 1000:.1f} ms per iteration; "
-              f"now {total / args.iters * 1000:.1f} ms: {reference / total:.2f}x faster (wall); CPU "
-              f"{cpu[False] / args.iters * 1000:.1f} -> {cpu[True] / args.iters * 1000:.1f} ms: {cpu[False] / cpu[True]:.2f}x")
+        print(
+            f"reference path (pass 1 records its graph): {reference / args.iters * 1000:.1f} ms per iteration; "
+            f"now {total / args.iters * 1000:.1f} ms: {reference / total:.2f}x faster (wall); CPU "
+            f"{cpu[False] / args.iters * 1000:.1f} -> {cpu[True] / args.iters * 1000:.1f} ms: {cpu[False] / cpu[True]:.2f}x"
+        )
     status = dict(line.split(":", 1) for line in Path("/proc/self/status").read_text().splitlines() if ":" in line)
     parts = ", ".join(f"{k} {int(status[k].split()[0]) / 2**20:.2f} GiB" for k in ("RssAnon", "RssFile") if k in status)
-    print(f"peak host RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB (now: {parts}; "
-          f"file-backed pages are the shared memory-mapped store)")
+    print(
+        f"peak host RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB (now: {parts}; "
+        f"file-backed pages are the shared memory-mapped store)"
+    )
     if device.type == "cuda":
-        print(f"peak GPU memory allocated: {torch.cuda.max_memory_allocated() / 2**30:.2f} GiB "
-              f"(reserved {torch.cuda.max_memory_reserved() / 2**30:.2f} GiB)")
+        print(
+            f"peak GPU memory allocated: {torch.cuda.max_memory_allocated() / 2**30:.2f} GiB "
+            f"(reserved {torch.cuda.max_memory_reserved() / 2**30:.2f} GiB)"
+        )
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-
 from nav_helpers import chain_edges, make_graph
 
 from vnla_tools.io.connectivity import NavGraph

@@ -42,6 +42,7 @@ def original_reference(golden_dir: Path) -> Path:
 def original_root(request, original_reference: Path, real_root: Path):
     """Its data root, built once into the pytest cache (the 478 MB feature TSV is written there, never here)."""
     from original_helpers import build_original_root
+
     from vnla_tools.io.dataroot import DataRoot
 
     cache = Path(request.config.cache.mkdir("original_vnla"))
@@ -52,6 +53,7 @@ def original_root(request, original_reference: Path, real_root: Path):
 def original_run(tmp_path_factory, original_reference: Path, original_root) -> Path:
     """The reference checkpoint imported into a run folder."""
     from original_helpers import CHECKPOINT
+
     from vnla_tools.agent.original_checkpoint import import_checkpoint
 
     out = tmp_path_factory.mktemp("imported") / "run"

@@ -6,7 +6,6 @@ import math
 
 import networkx as nx
 import numpy as np
-
 from nav_helpers import chain_edges, make_graph
 
 from vnla_tools.io.connectivity import NavGraph
@@ -21,8 +20,17 @@ def line_graph(n: int, scan: str = "tiny", spacing: float = 2.0) -> NavGraph:
     return make_graph(positions, chain_edges(n), scan=scan, ids=[f"{scan}{k:04d}" for k in range(n)], height=1.5)
 
 
-def item(graph: NavGraph, path_id: int, start: int, goals: list[int], heading: float = EAST, region: int = 0,
-         end_region: int | list[int] = 1, name: str = "a", object_name: str = "chair") -> dict:
+def item(
+    graph: NavGraph,
+    path_id: int,
+    start: int,
+    goals: list[int],
+    heading: float = EAST,
+    region: int = 0,
+    end_region: int | list[int] = 1,
+    name: str = "a",
+    object_name: str = "chair",
+) -> dict:
     """An original task item (only the fields multi-priority generation reads need to be right)."""
     ends = end_region if isinstance(end_region, list) else [end_region]
     return {
@@ -66,5 +74,7 @@ def write_connectivity(root, graph: NavGraph) -> None:
         x, y, z = graph.positions[k]
         pose = [1.0, 0.0, 0.0, float(x), 0.0, 1.0, 0.0, float(y), 0.0, 0.0, 1.0, float(z), 0.0, 0.0, 0.0, 1.0]
         row = [bool(v) for v in graph.adjacency[k]]
-        items.append({"image_id": vp, "pose": pose, "included": True, "visible": row, "unobstructed": row, "height": 1.5})
+        items.append(
+            {"image_id": vp, "pose": pose, "included": True, "visible": row, "unobstructed": row, "height": 1.5}
+        )
     (folder / f"{graph.scan}_connectivity.json").write_text(json.dumps(items))

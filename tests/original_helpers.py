@@ -69,7 +69,13 @@ def _build(reference: Path, connectivity: Path, root: Path, expected: str) -> No
     tsv = root / "img_features" / "ResNet-152-imagenet.tsv"
     partial = tsv.with_suffix(".tsv.partial")
     subprocess.run(
-        [sys.executable, str(reference / "make_features.py"), str(root / "connectivity"), str(partial), *ORIGINAL_SCANS],
+        [
+            sys.executable,
+            str(reference / "make_features.py"),
+            str(root / "connectivity"),
+            str(partial),
+            *ORIGINAL_SCANS,
+        ],
         check=True,
         stdout=subprocess.DEVNULL,
     )

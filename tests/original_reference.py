@@ -72,9 +72,14 @@ class ObjectDetection(nn.Module):
         d = hp.img_feature_size
         self.matrix = matrix
         self.detection = nn.Sequential(
-            nn.Linear(d, d // 2), nn.ReLU(), nn.Dropout(hp.dropout_ratio),
-            nn.Linear(d // 2, d // 4), nn.ReLU(), nn.Dropout(hp.dropout_ratio),
-            nn.Linear(d // 4, matrix.shape[0]), nn.Sigmoid(),
+            nn.Linear(d, d // 2),
+            nn.ReLU(),
+            nn.Dropout(hp.dropout_ratio),
+            nn.Linear(d // 2, d // 4),
+            nn.ReLU(),
+            nn.Dropout(hp.dropout_ratio),
+            nn.Linear(d // 4, matrix.shape[0]),
+            nn.Sigmoid(),
         )
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
@@ -96,7 +101,10 @@ class Decoder(nn.Module):
         self.attention_layer = Attention(h, hp.coverage_size)
         self.nav_predictor = nn.Linear(h, 6)
         self.ask_predictor = nn.Sequential(
-            nn.Linear(2 * h + 6 + hp.img_feature_size + hp.budget_embed_size, h), nn.ReLU(), nn.Dropout(hp.dropout_ratio), nn.Linear(h, 2)
+            nn.Linear(2 * h + 6 + hp.img_feature_size + hp.budget_embed_size, h),
+            nn.ReLU(),
+            nn.Dropout(hp.dropout_ratio),
+            nn.Linear(h, 2),
         )
 
     def step(self, nav_in, ask_in, feat, state, ctx, ctx_mask, cov, nav_mask, budget=None, ask_mask=None):
@@ -113,7 +121,9 @@ class Decoder(nn.Module):
         alpha = torch.softmax(scores, 1)
         h_tilde = torch.tanh(att.linear_out(torch.cat([torch.bmm(alpha.unsqueeze(1), context).squeeze(1), h], 1)))
         b, n, d = context.shape
-        gru_in = torch.cat([context.reshape(b * n, d), h.unsqueeze(1).expand(b, n, d).reshape(b * n, d), alpha.reshape(b * n, 1)], 1)
+        gru_in = torch.cat(
+            [context.reshape(b * n, d), h.unsqueeze(1).expand(b, n, d).reshape(b * n, d), alpha.reshape(b * n, 1)], 1
+        )
         new_cov, _ = att.cov_rnn(gru_in.unsqueeze(0), cov.reshape(1, b * n, -1))
         nav_logit = self.nav_predictor(h_tilde).masked_fill(nav_mask, -math.inf)
         ask_logit = None
@@ -148,7 +158,9 @@ def _features():
 def eval_budgets(root: Path, max_len: int) -> dict[tuple[str, str], int]:
     lengths: dict[tuple[str, str], list[int]] = {}
     for item in json.loads((root / "asknav" / "asknav_train.json").read_text()):
-        lengths.setdefault((item["start_region_name"], item["end_region_name"]), []).extend(len(t) for t in item["trajectories"])
+        lengths.setdefault((item["start_region_name"], item["end_region_name"]), []).extend(
+            len(t) for t in item["trajectories"]
+        )
     return {k: min(max_len, float(np.average(v) + 1.95 * scipy.stats.sem(v))) for k, v in lengths.items()}
 
 
@@ -156,13 +168,27 @@ def episodes(root: Path, split: str) -> list[dict]:
     out = []
     for item in json.loads((root / "asknav" / f"asknav_{split}.json").read_text()):
         for j, text in enumerate(item["instructions"]):
-            out.append({"instr_id": f"{item['path_id']}_{j}", "scan": item["scan"], "start": item["paths"][0][0], "heading": item["heading"],
-                        "goals": [p[-1] for p in item["paths"]], "instruction": text, "key": (item["start_region_name"], item["end_region_name"])})
+            out.append(
+                {
+                    "instr_id": f"{item['path_id']}_{j}",
+                    "scan": item["scan"],
+                    "start": item["paths"][0][0],
+                    "heading": item["heading"],
+                    "goals": [p[-1] for p in item["paths"]],
+                    "instruction": text,
+                    "key": (item["start_region_name"], item["end_region_name"]),
+                }
+            )
     return out
 
 
 def recompute(
-    root: Path, split: str, budgets_of: dict[str, int], checkpoint: Path = CHECKPOINT, matrix: Path | None = None, limit: int | None = None
+    root: Path,
+    split: str,
+    budgets_of: dict[str, int],
+    checkpoint: Path = CHECKPOINT,
+    matrix: Path | None = None,
+    limit: int | None = None,
 ) -> dict[str, dict]:
     """instr_id -> {path, nav1, ask, nav2} of the original no-ask evaluation, all episodes in one batch.
 
@@ -176,7 +202,9 @@ def recompute(
     index = {w: i for i, w in enumerate(vocab)}
     eps = episodes(root, split)[:limit]
     table = eval_budgets(root, hp.max_episode_length)
-    traj_len = np.array([min(hp.max_episode_length, int(round(table.get(e["key"], hp.max_episode_length)))) for e in eps])
+    traj_len = np.array(
+        [min(hp.max_episode_length, int(round(table.get(e["key"], hp.max_episode_length)))) for e in eps]
+    )
     queries = np.array([budgets_of[e["instr_id"]] for e in eps])
     seqs = [[index.get(w, 1) for w in e["instruction"].split()[::-1]] + [2] for e in eps]
     width = max(map(len, seqs))
@@ -204,13 +232,19 @@ def recompute(
         ask_in = torch.full((b,), ASK_START, dtype=torch.long)
         for t in range(int(traj_len.max())):
             names = sim.viewpoint_ids()
-            feat = torch.from_numpy(np.stack([feature(e["scan"], names[r], int(sim.view_index[r])) for r, e in enumerate(eps)]).astype(np.float32))
+            feat = torch.from_numpy(
+                np.stack([feature(e["scan"], names[r], int(sim.view_index[r])) for r, e in enumerate(eps)]).astype(
+                    np.float32
+                )
+            )
             nav_mask = torch.zeros(b, 6, dtype=torch.bool)
             nav_mask[:, FORWARD] = torch.from_numpy(sim.nav_count <= 1)
             ask_mask = torch.zeros(b, 2, dtype=torch.bool)
             ask_mask[:, 1] = torch.from_numpy(queries <= 0)
             budget = torch.from_numpy(queries)
-            _, _, nav1, ask = model.decoder.step(nav_in, ask_in, feat, state, ctx, mask, cov, nav_mask, budget, ask_mask)
+            _, _, nav1, ask = model.decoder.step(
+                nav_in, ask_in, feat, state, ctx, mask, cov, nav_mask, budget, ask_mask
+            )
             ask_in = torch.zeros(b, dtype=torch.long)
             state, cov, nav2, _ = model.decoder.step(nav_in, ask_in, feat, state, ctx, mask, cov, nav_mask)
             action = nav2.argmax(1).numpy()
@@ -232,7 +266,9 @@ def recompute(
     return records
 
 
-def toolkit_logits(root: Path, run: Path, split: str, budgets_of: dict[str, int], limit: int | None = None) -> dict[str, dict]:
+def toolkit_logits(
+    root: Path, run: Path, split: str, budgets_of: dict[str, int], limit: int | None = None
+) -> dict[str, dict]:
     """instr_id -> {nav1, ask, nav2} from the toolkit's rollout of the imported run (decoder hooked), one batch."""
     from vnla_tools.agent.checkpoint import load_checkpoint
     from vnla_tools.agent.com_module import build_com_module
@@ -261,7 +297,14 @@ def toolkit_logits(root: Path, run: Path, split: str, budgets_of: dict[str, int]
         return out
 
     model.decode = hooked
-    batch = EpisodeBatch(data.simulator(), data.features, tasks, np.asarray(data.time_budgets(tasks, "eval")), EnvSettings.from_config(config), np.random.default_rng(0))
+    batch = EpisodeBatch(
+        data.simulator(),
+        data.features,
+        tasks,
+        np.asarray(data.time_budgets(tasks, "eval")),
+        EnvSettings.from_config(config),
+        np.random.default_rng(0),
+    )
     batch.ask_budget = np.array([budgets_of[t.instr_id] for t in tasks], dtype=np.int64)
     batch.queries_unused = batch.ask_budget.copy()
     with torch.no_grad():
@@ -296,8 +339,26 @@ def main() -> int:
     failures = 0
     for split in args.splits.split(","):
         out = args.work / split
-        subprocess.run([str(Path(sys.executable).parent / "vnla"), "evaluate", "--data", str(args.data), "--run", str(args.run), "--split", split,
-                        "--ask-policy", "none", "--seeds", "1", "--out", str(out)], check=True, stderr=subprocess.DEVNULL)
+        subprocess.run(
+            [
+                str(Path(sys.executable).parent / "vnla"),
+                "evaluate",
+                "--data",
+                str(args.data),
+                "--run",
+                str(args.run),
+                "--split",
+                split,
+                "--ask-policy",
+                "none",
+                "--seeds",
+                "1",
+                "--out",
+                str(out),
+            ],
+            check=True,
+            stderr=subprocess.DEVNULL,
+        )
         toolkit = pd.read_parquet(out / "episodes.parquet")
         budgets = dict(zip(toolkit["task_id"], toolkit["ask_budget"].astype(int)))
         reference = recompute(args.data, split, budgets)
@@ -312,8 +373,10 @@ def main() -> int:
             steps += len(rec["nav2"])
         ok = not paths_differ and worst <= 1e-4
         failures += not ok
-        print(f"{split}: {len(reference)} episodes, {steps} steps: trajectories differ on {len(paths_differ)}"
-              f"{' (first ' + paths_differ[0] + ')' if paths_differ else ''}; worst logit difference {worst:.3g} -> {'OK' if ok else 'DIFFERENT'}")
+        print(
+            f"{split}: {len(reference)} episodes, {steps} steps: trajectories differ on {len(paths_differ)}"
+            f"{' (first ' + paths_differ[0] + ')' if paths_differ else ''}; worst logit difference {worst:.3g} -> {'OK' if ok else 'DIFFERENT'}"
+        )
     return 1 if failures else 0
 
 

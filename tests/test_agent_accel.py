@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from agent_world import TINY_CONFIG, make_tiny_root
+
 from vnla_tools.agent.accel import AccelOptions, CompiledOrEager, DeviceFeatures, compile_decoder, device_features
 from vnla_tools.agent.config import load_config
 from vnla_tools.agent.data import AgentData
@@ -69,12 +69,12 @@ def test_precision_and_compile_options_are_checked_and_recorded(tiny, tmp_path):
         _trainer(root, config, AccelOptions(precision="fp16"))
     with pytest.raises(DataError, match="precision must be one of"):
         AccelOptions(precision="int8").check(torch.device("cpu"))
-    summary = train(config.replace(n_iters=1), root,
-                    tmp_path / "run", progress=False, accel=AccelOptions(precision="bf16"))
+    summary = train(
+        config.replace(n_iters=1), root, tmp_path / "run", progress=False, accel=AccelOptions(precision="bf16")
+    )
     manifest = json.loads((summary.run_dir / "manifest.json").read_text())
     assert manifest["accel"]["precision"] == "bf16"
-    plain = train(config.replace(n_iters=1), root,
-                  tmp_path / "plain", progress=False)
+    plain = train(config.replace(n_iters=1), root, tmp_path / "plain", progress=False)
     assert "accel" not in json.loads((plain.run_dir / "manifest.json").read_text())
 
 

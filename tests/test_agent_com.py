@@ -8,12 +8,11 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from agent_world import TINY_CONFIG, make_tiny_root
+
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import ComModule, detection_scores, held_out_views
-from vnla_tools.agent.config import com_settings
-from vnla_tools.agent.config import load_config
+from vnla_tools.agent.config import com_settings, load_config
 from vnla_tools.agent.evaluator import evaluate, run_config
 from vnla_tools.agent.trainer import train
 from vnla_tools.com import load_com
@@ -136,7 +135,15 @@ def test_com_settings_values():
     assert com_settings("some/where.pt").path == "some/where.pt"
     assert com_settings({"detection_loss": True}).detection_loss == 1.0
     assert com_settings({"pos_weight": 40}).pos_weight == 40.0
-    for bad in ({"variant": "xx"}, {"norm": "log"}, {"colour": 1}, {"hidden_sizes": [4]}, {"detection_loss": -1}, {"pos_weight": 0}, 3):
+    for bad in (
+        {"variant": "xx"},
+        {"norm": "log"},
+        {"colour": 1},
+        {"hidden_sizes": [4]},
+        {"detection_loss": -1},
+        {"pos_weight": 0},
+        3,
+    ):
         with pytest.raises(DataError):
             com_settings(bad)
 

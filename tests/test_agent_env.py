@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
 from agent_world import ConstantFeatures, corridor_graph
+
+from vnla_tools.agent.config import load_config
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.rollout import Rollout, RolloutMode
 from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import build_vocab
-from vnla_tools.agent.config import load_config
 from vnla_tools.nav.actions import END, FIRST_GOAL, FORWARD, IGNORE, LEFT, RIGHT, forward_actions
 from vnla_tools.nav.sim import BatchSimulator
 
@@ -22,7 +22,9 @@ def make_batch(goal_sets_list, starts, budgets, settings=None, heading=0.0):
         AgentTask(f"{i}_0", "corridor", start, heading, "find it .", goal_sets, (5,), ("a", "b"), "asknav")
         for i, (goal_sets, start) in enumerate(zip(goal_sets_list, starts))
     ]
-    return EpisodeBatch(sim, ConstantFeatures(), tasks, np.array(budgets), settings or EnvSettings(), np.random.default_rng(0))
+    return EpisodeBatch(
+        sim, ConstantFeatures(), tasks, np.array(budgets), settings or EnvSettings(), np.random.default_rng(0)
+    )
 
 
 def test_teacher_targets_and_recording_until_end():

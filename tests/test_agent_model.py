@@ -16,8 +16,16 @@ B, D = 3, 8
 
 
 def tiny_config(**extra):
-    values = dict(img_feature_size=D, word_embed_size=8, hidden_size=12, ask_hidden_size=10, nav_embed_size=4,
-                  ask_embed_size=4, budget_embed_size=3, coverage_size=5)
+    values = dict(
+        img_feature_size=D,
+        word_embed_size=8,
+        hidden_size=12,
+        ask_hidden_size=10,
+        nav_embed_size=4,
+        ask_embed_size=4,
+        budget_embed_size=3,
+        coverage_size=5,
+    )
     values.update(extra)
     return load_config("verbal_hard", values)
 
@@ -95,8 +103,17 @@ def test_extra_input_module_and_first_goal_class():
     ids = torch.tensor([[4, 2], [5, 2], [6, 2]])
     ctx, mask = model.encode(ids, torch.tensor([2, 2, 2]))
     h = torch.zeros(B, 12)
-    out = model.decode(torch.full((B,), 8), torch.zeros(B, dtype=torch.long), torch.randn(B, D), h, h, ctx, mask,
-                       torch.zeros(B, 2, 5), allowed)
+    out = model.decode(
+        torch.full((B,), 8),
+        torch.zeros(B, dtype=torch.long),
+        torch.randn(B, D),
+        h,
+        h,
+        ctx,
+        mask,
+        torch.zeros(B, 2, 5),
+        allowed,
+    )
     out.nav_logits.sum().backward()
     assert model.extra_module.proj.weight.grad is not None
 

@@ -7,16 +7,15 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-
 from agent_world import TINY_CONFIG, make_tiny_root
+
 from vnla_tools.agent.config import load_config
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.evaluator import evaluate
-from vnla_tools.metrics import MetricOptions
 from vnla_tools.agent.multipriority import check_mp_tasks, file_task_kind, mp_task_file, ordered_completion
 from vnla_tools.agent.tasks import load_tasks
 from vnla_tools.errors import DataError
-from vnla_tools.metrics import per_episode
+from vnla_tools.metrics import MetricOptions, per_episode
 from vnla_tools.nav.actions import FIRST_GOAL
 from vnla_tools.tasks.multipriority import MpOptions, generate_mp
 
@@ -43,11 +42,16 @@ def mp_config(tmp_path, folder: str, **extra):
 def teacher_run(root, tmp_path, folder, **extra):
     config = mp_config(tmp_path, folder, **extra)
     out = tmp_path / f"eval_{folder}_{extra.get('first_goal', 'intent')}"
-    metrics, _ = evaluate(root, config, split="test_seen", seeds=[123], policy="teacher", out_dir=out, time_budget="max", progress=False)
+    metrics, _ = evaluate(
+        root, config, split="test_seen", seeds=[123], policy="teacher", out_dir=out, time_budget="max", progress=False
+    )
     return metrics, pd.read_parquet(out / "episodes.parquet")
 
 
-@pytest.mark.parametrize("folder, task_type, n_sub", [("explicit", "explicit", 2), ("implicit", "implicit", 2), ("explicit_3", "explicit", 3)])
+@pytest.mark.parametrize(
+    "folder, task_type, n_sub",
+    [("explicit", "explicit", 2), ("implicit", "implicit", 2), ("explicit_3", "explicit", 3)],
+)
 def test_teacher_completes_every_subtask_through_the_evaluator(root, tmp_path, folder, task_type, n_sub):
     metrics, episodes = teacher_run(root, tmp_path, folder)
     assert metrics["num"] == len(load_tasks(mp_task_file(root, folder, "test_seen"))) > 0
@@ -79,7 +83,9 @@ def test_implicit_teacher_step_savings_equal_long_path_minus_its_steps(root, tmp
     metrics, episodes = teacher_run(root, tmp_path, "implicit")
     scored = per_episode(episodes)
     steps = scored["steps"].to_numpy()
-    assert (steps == episodes["short_path_length"].to_numpy()).all()  # the marker costs a step like the generator's stop
+    assert (
+        steps == episodes["short_path_length"].to_numpy()
+    ).all()  # the marker costs a step like the generator's stop
     savings = scored["long_steps"].to_numpy() - steps
     assert (savings == episodes["long_path_length"].to_numpy() - 1 - steps).all()
     assert (savings > 0).all()
@@ -97,9 +103,19 @@ def test_implicit_teacher_step_savings_equal_long_path_minus_its_steps(root, tmp
 
 def test_random_walk_runs_on_mp_tasks(root, tmp_path):
     config = mp_config(tmp_path, "explicit")
-    metrics, _ = evaluate(root, config, split="test_seen", seeds=[123], policy="random-walk", out_dir=tmp_path / "rw", progress=False)
+    metrics, _ = evaluate(
+        root, config, split="test_seen", seeds=[123], policy="random-walk", out_dir=tmp_path / "rw", progress=False
+    )
     assert 0.0 <= metrics["first_success_rate"] < 1.0
-    cells = sum(metrics[k] for k in ("both_succeed_rate", "first_succeed_second_fail_rate", "first_fail_second_succeed_rate", "both_fail_rate"))
+    cells = sum(
+        metrics[k]
+        for k in (
+            "both_succeed_rate",
+            "first_succeed_second_fail_rate",
+            "first_fail_second_succeed_rate",
+            "both_fail_rate",
+        )
+    )
     assert cells == pytest.approx(1.0)
 
 
@@ -167,20 +183,37 @@ def test_mp_agent_trains_with_first_goal_class_and_selects_on_task_success(root,
     log = pd.read_csv(run / "metrics.csv")
     assert {"val_seen_success", "val_unseen_success"} <= set(log.columns)
     assert log["val_seen_success"].between(0, 1).all()
-    metrics, _ = evaluate(root, config, split="test_unseen", seeds=[123], run_dir=run, out_dir=tmp_path / "ev", progress=False)
+    metrics, _ = evaluate(
+        root, config, split="test_unseen", seeds=[123], run_dir=run, out_dir=tmp_path / "ev", progress=False
+    )
     assert metrics["task_type"] == "explicit" and 0.0 <= metrics["first_success_rate"] <= 1.0
 
 
-@pytest.mark.parametrize("name, task_type", [("cpu_mp_explicit_seed", "explicit"), ("cpu_mp_implicit_seed", "implicit")])
+@pytest.mark.parametrize(
+    "name, task_type", [("cpu_mp_explicit_seed", "explicit"), ("cpu_mp_implicit_seed", "implicit")]
+)
 def test_teacher_completes_every_task_under_the_seed_configs(root, tmp_path, name, task_type):
     sizes = {k: v for k, v in TINY_CONFIG.items() if k != "base"}
     config = load_config(name, sizes)
-    assert (config.episode.first_goal, config.model.mp_ask_head, config.episode.mp_lookahead) == ("compat", "lstm", "compat")
+    assert (config.episode.first_goal, config.model.mp_ask_head, config.episode.mp_lookahead) == (
+        "compat",
+        "lstm",
+        "compat",
+    )
     assert config.model.ask_loss_on_probabilities is True and config.episode.max_episode_length == 60
     for ask in ("none", "teacher"):
         out = tmp_path / f"{name}_{ask}"
-        metrics, _ = evaluate(root, config, split="test_seen", seeds=[123], policy="teacher", ask_policy=ask,
-                              out_dir=out, time_budget="max", progress=False)
+        metrics, _ = evaluate(
+            root,
+            config,
+            split="test_seen",
+            seeds=[123],
+            policy="teacher",
+            ask_policy=ask,
+            out_dir=out,
+            time_budget="max",
+            progress=False,
+        )
         assert metrics["task_type"] == task_type and metrics["num"] > 0
         if ask == "none":
             assert metrics["task_success_rate"] == metrics["first_success_rate"] == 1.0

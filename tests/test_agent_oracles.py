@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-
 from agent_world import ConstantFeatures, corridor_graph
+
 from vnla_tools.agent.advisor import advise, sim_to_agent
-from vnla_tools.agent.ask_teacher import REASONS, entropy_gap, ask_teacher
+from vnla_tools.agent.ask_teacher import REASONS, ask_teacher, entropy_gap
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, help_budgets, train_time_budget
 from vnla_tools.agent.verbalize import verbal_easy, verbal_hard
@@ -91,9 +91,31 @@ def test_rule_d_why_not_at_remaining_steps():
 def test_rule_order_and_ablations_and_ended():
     both = dict(deviation=np.array([9.0]), unmoved_run=np.array([9]))
     assert reason_of(**both)[1] == "deviate"
-    target, reason = ask_teacher(np.array([2]), np.array([False]), PEAKED, FORWARD, np.array([9.0]), np.array([9]), np.array([20]), 0, np.array([False]), rules="rule_b_d")
+    target, reason = ask_teacher(
+        np.array([2]),
+        np.array([False]),
+        PEAKED,
+        FORWARD,
+        np.array([9.0]),
+        np.array([9]),
+        np.array([20]),
+        0,
+        np.array([False]),
+        rules="rule_b_d",
+    )
     assert REASONS[reason[0]] == "unmoved"
-    target, _ = ask_teacher(np.array([2]), np.array([False]), PEAKED, FORWARD, np.array([0.0]), np.array([9]), np.array([20]), 0, np.array([False]), rules="rule_a_e")
+    target, _ = ask_teacher(
+        np.array([2]),
+        np.array([False]),
+        PEAKED,
+        FORWARD,
+        np.array([0.0]),
+        np.array([9]),
+        np.array([20]),
+        0,
+        np.array([False]),
+        rules="rule_a_e",
+    )
     assert target[0] == DONT_ASK
     assert reason_of(ended=np.array([True]), deviation=np.array([9.0]))[0] == ASK_IGNORE
 
@@ -198,15 +220,22 @@ def test_lookahead_compat_switches_the_agents_subtask_at_the_request():
         graph = corridor_graph()
         sim = BatchSimulator({"corridor": graph})
         task = AgentTask("1_0", "corridor", "v3", 0.0, "find it .", (("v4",), ("v6",)), (10,), ("a", "b"), "explicit")
-        batch = EpisodeBatch(sim, ConstantFeatures(), [task], np.array([10]), EnvSettings(mp_lookahead=mode),
-                             np.random.default_rng(0))
+        batch = EpisodeBatch(
+            sim, ConstantFeatures(), [task], np.array([10]), EnvSettings(mp_lookahead=mode), np.random.default_rng(0)
+        )
         batch.request_help(np.array([True]))
         assert batch.sim.viewpoint_ix.tolist() == [3]  # the agent has not moved
         assert batch.subtask.tolist() == [expected]
         assert batch.current_goals()[0, 0] == graph.ix("v6" if expected else "v4")
         # a look-ahead that does not reach the first goal leaves the subtask alone in both modes
         far = AgentTask("2_0", "corridor", "v0", 0.0, "find it .", (("v6",), ("v7",)), (10,), ("a", "b"), "explicit")
-        batch = EpisodeBatch(BatchSimulator({"corridor": graph}), ConstantFeatures(), [far], np.array([10]),
-                             EnvSettings(mp_lookahead=mode), np.random.default_rng(0))
+        batch = EpisodeBatch(
+            BatchSimulator({"corridor": graph}),
+            ConstantFeatures(),
+            [far],
+            np.array([10]),
+            EnvSettings(mp_lookahead=mode),
+            np.random.default_rng(0),
+        )
         batch.request_help(np.array([True]))
         assert batch.subtask.tolist() == [0]

@@ -14,8 +14,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 import torch
-
 from agent_world import TINY_CONFIG, make_tiny_root
+
 from vnla_tools.agent.checkpoint import load_checkpoint
 from vnla_tools.agent.config import load_config
 from vnla_tools.agent.evaluator import evaluate
@@ -61,14 +61,26 @@ def test_train_writes_run_folder_and_resume_equals_straight_run(tiny, tmp_path):
     assert resumed.iterations == 4
     wa, wb = weights(run / "checkpoints" / "last.pt"), weights(tmp_path / "b" / "checkpoints" / "last.pt")
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
-    assert (tmp_path / "b" / "metrics.csv").read_text() .count("\n") == 3
+    assert (tmp_path / "b" / "metrics.csv").read_text().count("\n") == 3
 
 
 def test_sigkill_then_resume_keeps_last_checkpoint(tiny, tmp_path):
     root, config_file = tiny
     run = tmp_path / "run"
-    cmd = [sys.executable, "-c", "import cli; cli.main()", "train", "--data", str(root.path), "--config", str(config_file),
-           "--out", str(run), "--iters", "400"]
+    cmd = [
+        sys.executable,
+        "-c",
+        "import cli; cli.main()",
+        "train",
+        "--data",
+        str(root.path),
+        "--config",
+        str(config_file),
+        "--out",
+        str(run),
+        "--iters",
+        "400",
+    ]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     last = run / "checkpoints" / "last.pt"
     deadline = time.time() + 240
@@ -81,7 +93,9 @@ def test_sigkill_then_resume_keeps_last_checkpoint(tiny, tmp_path):
     state = load_checkpoint(last)  # never torn
     killed_at = state["iteration"]
     assert 2 <= killed_at < 400 and not state.get("finished")
-    done = subprocess.run(cmd[:-2] + ["--iters", str(killed_at + 2), "--resume"], cwd=REPO, capture_output=True, text=True)
+    done = subprocess.run(
+        cmd[:-2] + ["--iters", str(killed_at + 2), "--resume"], cwd=REPO, capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     final = load_checkpoint(last)
     assert final["finished"] and final["iteration"] == killed_at + 2
@@ -129,8 +143,9 @@ def test_ddp_two_gloo_processes_share_weights_after_a_step(tiny, tmp_path):
 
 
 def _ddp_train_worker(rank: int, world: int, port: int, root_path: str, config_file: str, run: str) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank)
+    )
     torch.set_num_threads(1)
     from torch import distributed as dist
 
@@ -153,13 +168,24 @@ def test_ddp_two_processes_match_one_process_with_the_same_global_batch(tiny, tm
     """
     root, _ = tiny
     config_file = tmp_path / "ddp.json"
-    config_file.write_text(json.dumps({**TINY_CONFIG, "n_iters": DDP_ITERS, "log_every": DDP_ITERS,
-                                       "save_every": DDP_ITERS, "val_max_tasks": 0, "nav_feedback": "teacher",
-                                       "dropout_ratio": 0.0}))
+    config_file.write_text(
+        json.dumps(
+            {
+                **TINY_CONFIG,
+                "n_iters": DDP_ITERS,
+                "log_every": DDP_ITERS,
+                "save_every": DDP_ITERS,
+                "val_max_tasks": 0,
+                "nav_feedback": "teacher",
+                "dropout_ratio": 0.0,
+            }
+        )
+    )
     config = load_config(config_file)
     one = train(config, root, tmp_path / "one", progress=False).last_row
-    torch.multiprocessing.spawn(_ddp_train_worker, args=(2, _free_port(), str(root.path), str(config_file),
-                                                         str(tmp_path / "two")), nprocs=2)
+    torch.multiprocessing.spawn(
+        _ddp_train_worker, args=(2, _free_port(), str(root.path), str(config_file), str(tmp_path / "two")), nprocs=2
+    )
     two = dict(zip(*[r.split(",") for r in (tmp_path / "two" / "metrics.csv").read_text().split()[:2]]))
     assert json.loads((tmp_path / "two" / "manifest.json").read_text())["world_size"] == 2
     from vnla_tools.agent.data import AgentData
@@ -181,8 +207,16 @@ def test_ddp_two_processes_match_one_process_with_the_same_global_batch(tiny, tm
 def test_teacher_through_the_evaluator_succeeds_everywhere(tiny, tmp_path):
     root, config_file = tiny
     config = load_config(config_file)
-    metrics, out = evaluate(root, config, "test_seen", seeds=(123, 435), policy="teacher", out_dir=tmp_path / "t",
-                            time_budget="max", progress=False)
+    metrics, out = evaluate(
+        root,
+        config,
+        "test_seen",
+        seeds=(123, 435),
+        policy="teacher",
+        out_dir=tmp_path / "t",
+        time_budget="max",
+        progress=False,
+    )
     assert metrics["success_rate"] == 1.0 and metrics["per_seed"]["435"]["success_rate"] == 1.0
     assert metrics["oracle_rate"] == 1.0 and metrics["nav_error"] == 0.0
     table = pq.read_table(out / "episodes.parquet")
@@ -191,12 +225,30 @@ def test_teacher_through_the_evaluator_succeeds_everywhere(tiny, tmp_path):
     rows = table.to_pylist()
     assert all(len(r["trajectory"]) == len(r["actions"]) + 1 == len(r["step_lengths"]) + 2 - 1 for r in rows)
     assert len({r["task_id"] for r in rows}) == table.num_rows // 2
-    walk, _ = evaluate(root, config, "test_seen", seeds=(123,), policy="random-walk", out_dir=tmp_path / "w", progress=False)
+    walk, _ = evaluate(
+        root, config, "test_seen", seeds=(123,), policy="random-walk", out_dir=tmp_path / "w", progress=False
+    )
     assert walk["success_rate"] < 1.0
     saved = json.loads((out / "metrics.json").read_text())
-    assert saved["policy"] == "teacher" and set(saved["mean"]) >= {"success_rate", "oracle_rate", "room_success_rate", "nav_error", "length", "steps"}
-    strict, _ = evaluate(root, config, "test_seen", seeds=(123,), policy="teacher", out_dir=tmp_path / "s",
-                         time_budget="max", progress=False, comparison="<")
+    assert saved["policy"] == "teacher" and set(saved["mean"]) >= {
+        "success_rate",
+        "oracle_rate",
+        "room_success_rate",
+        "nav_error",
+        "length",
+        "steps",
+    }
+    strict, _ = evaluate(
+        root,
+        config,
+        "test_seen",
+        seeds=(123,),
+        policy="teacher",
+        out_dir=tmp_path / "s",
+        time_budget="max",
+        progress=False,
+        comparison="<",
+    )
     assert strict["comparison"] == "<" and saved["comparison"] == "<=" and strict["success_rate"] == 1.0  # d = 0 < r
 
 
@@ -206,14 +258,30 @@ def test_model_evaluation_uses_the_run_and_respects_ask_budget(tiny, tmp_path):
     train(config, root, tmp_path / "run", progress=False)
     from vnla_tools.agent.evaluator import run_config
 
-    metrics, out = evaluate(root, run_config(tmp_path / "run"), "test_seen", seeds=(123,), policy="model",
-                            run_dir=tmp_path / "run", progress=False)
+    metrics, out = evaluate(
+        root,
+        run_config(tmp_path / "run"),
+        "test_seen",
+        seeds=(123,),
+        policy="model",
+        run_dir=tmp_path / "run",
+        progress=False,
+    )
     assert metrics["checkpoint"].endswith("best_val_seen.pt")
     rows = pq.read_table(out / "episodes.parquet").to_pylist()
     assert all(len(r["ask_steps"]) <= r["ask_budget"] for r in rows)
     assert all(len(r["ask_reasons"]) == len(r["ask_steps"]) for r in rows)
-    first, _ = evaluate(root, config, "test_seen", seeds=(123,), policy="model", ask_policy="first",
-                        run_dir=tmp_path / "run", out_dir=tmp_path / "f", progress=False)
+    first, _ = evaluate(
+        root,
+        config,
+        "test_seen",
+        seeds=(123,),
+        policy="model",
+        ask_policy="first",
+        run_dir=tmp_path / "run",
+        out_dir=tmp_path / "f",
+        progress=False,
+    )
     rows = pq.read_table(tmp_path / "f" / "episodes.parquet").to_pylist()
     assert sum(len(r["ask_steps"]) for r in rows) > 0
     with pytest.raises(DataError):

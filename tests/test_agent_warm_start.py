@@ -12,8 +12,16 @@ from vnla_tools.agent.config import load_config
 from vnla_tools.agent.warm_start import warm_start
 from vnla_tools.errors import DataError
 
-SIZES = dict(img_feature_size=8, word_embed_size=6, hidden_size=10, ask_hidden_size=7, nav_embed_size=4,
-             ask_embed_size=3, budget_embed_size=3, coverage_size=5)
+SIZES = dict(
+    img_feature_size=8,
+    word_embed_size=6,
+    hidden_size=10,
+    ask_hidden_size=7,
+    nav_embed_size=4,
+    ask_embed_size=3,
+    budget_embed_size=3,
+    coverage_size=5,
+)
 
 
 def _source(tmp_path: Path, tokens: list[str]) -> tuple[Path, dict, dict]:
@@ -43,8 +51,8 @@ def test_multipriority_model_starts_from_asknav_weights(tmp_path: Path) -> None:
     assert torch.equal(new["nav_head.weight"][6], before["nav_head.weight"][6])  # <first_goal> is new
     lead = 2 * 10 + 8
     ask_new, ask_old = new["ask_head.0.weight"], old["ask_head.0.weight"]
-    assert torch.equal(ask_new[:, :lead + 6], ask_old[:, :lead + 6])
-    assert torch.equal(ask_new[:, lead + 7:], ask_old[:, lead + 6:])  # budget block after the new class
+    assert torch.equal(ask_new[:, : lead + 6], ask_old[:, : lead + 6])
+    assert torch.equal(ask_new[:, lead + 7 :], ask_old[:, lead + 6 :])  # budget block after the new class
     assert torch.equal(ask_new[:, lead + 6], before["ask_head.0.weight"][:, lead + 6])
     assert torch.equal(new["nav_embedding.weight"][:8], old["nav_embedding.weight"])
     assert entry["iteration"] == 7 and entry["shared_tokens"] == 5 and "nav_head.weight" in entry["partly_copied"]

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from agent_world import TINY_CONFIG, make_tiny_root
 
 import cli
-from agent_world import TINY_CONFIG, make_tiny_root
 from vnla_tools.agent.checkpoint import load_checkpoint
 from vnla_tools.io.atomic import temp_tag
 
@@ -75,8 +75,21 @@ def copy_root(root: Path, dest: Path) -> Path:
 def test_report_default_folder_and_foreign_files_are_never_touched(tiny, vnla, tmp_path):
     root, config = tiny
     for split in ("test_seen", "val_seen"):
-        code, _, _ = vnla("evaluate", "--data", root, "--config", config, "--policy", "teacher", "--seeds", "1",
-                          "--split", split, "--out", f"runs/teacher/eval/{split}")
+        code, _, _ = vnla(
+            "evaluate",
+            "--data",
+            root,
+            "--config",
+            config,
+            "--policy",
+            "teacher",
+            "--seeds",
+            "1",
+            "--split",
+            split,
+            "--out",
+            f"runs/teacher/eval/{split}",
+        )
         assert code == 0
     code, out, _ = vnla("report", "--maps", "0")
     assert code == 0 and (tmp_path / "vnla-report" / "index.md").is_file() and "vnla-report" in out
@@ -95,8 +108,19 @@ def test_report_default_folder_and_foreign_files_are_never_touched(tiny, vnla, t
     edited, unchanged = sorted(name for name in written["files"] if name.startswith("metrics/"))
     (report / edited).write_text("edited by hand")
     shutil.rmtree(tmp_path / "runs" / "teacher")
-    vnla("evaluate", "--data", root, "--config", config, "--policy", "random-walk", "--seeds", "1",
-         "--out", "runs/walk/eval/test_seen")
+    vnla(
+        "evaluate",
+        "--data",
+        root,
+        "--config",
+        config,
+        "--policy",
+        "random-walk",
+        "--seeds",
+        "1",
+        "--out",
+        "runs/walk/eval/test_seen",
+    )
     code, _, err = vnla("report", "--maps", "0")
     assert code == 0 and f"kept {edited}" in err
     assert (report / edited).read_text() == "edited by hand" and not (report / unchanged).exists()
@@ -152,16 +176,20 @@ def _break_viewpoint(path: Path, index: int, where: str) -> None:
     path.write_text(json.dumps(items))
 
 
-@pytest.mark.parametrize(("command", "split", "where"), [("evaluate", "test_seen", "goal"), ("train", "val_seen", "path"),
-                                                          ("gen-mp", "train", "goal")])
+@pytest.mark.parametrize(
+    ("command", "split", "where"),
+    [("evaluate", "test_seen", "goal"), ("train", "val_seen", "path"), ("gen-mp", "train", "goal")],
+)
 def test_unknown_viewpoint_names_file_task_and_field(tiny, vnla, tmp_path, command, split, where):
     root = copy_root(tiny[0], tmp_path / "root")
     config = tiny[1]
     bad = root / "asknav" / f"asknav_{split}.json"
     _break_viewpoint(bad, 1, where)
-    args = {"evaluate": ["evaluate", "--data", root, "--config", config, "--policy", "teacher", "--out", tmp_path / "e"],
-            "train": ["train", "--data", root, "--config", config, "--out", tmp_path / "r"],
-            "gen-mp": ["gen-mp", "--data", root, "--type", "explicit", *MP_SMALL]}[command]
+    args = {
+        "evaluate": ["evaluate", "--data", root, "--config", config, "--policy", "teacher", "--out", tmp_path / "e"],
+        "train": ["train", "--data", root, "--config", config, "--out", tmp_path / "r"],
+        "gen-mp": ["gen-mp", "--data", root, "--type", "explicit", *MP_SMALL],
+    }[command]
     code, _, err = vnla(*args)
     line = error_line(err)
     assert code == 1 and str(bad) in line and "task 1" in line and "unknown viewpoint" in line
@@ -210,14 +238,33 @@ def test_outputs_outside_the_data_root(tiny, vnla, tmp_path):
     root, config = tiny
     before = files_of(root)
     work = tmp_path / "work"
-    assert vnla("gen-tasks", "--data", root, "--out", work, "--kinds", "asknav", "--sizes",
-                "train=12,val_seen=4,val_unseen=4,test_seen=4,test_unseen=4", "--workers", "1")[0] == 0
-    assert vnla("gen-mp", "--data", root, "--sources", work, "--type", "explicit", "--out", work / "explicit",
-                *MP_SMALL)[0] == 0
+    assert (
+        vnla(
+            "gen-tasks",
+            "--data",
+            root,
+            "--out",
+            work,
+            "--kinds",
+            "asknav",
+            "--sizes",
+            "train=12,val_seen=4,val_unseen=4,test_seen=4,test_unseen=4",
+            "--workers",
+            "1",
+        )[0]
+        == 0
+    )
+    assert (
+        vnla("gen-mp", "--data", root, "--sources", work, "--type", "explicit", "--out", work / "explicit", *MP_SMALL)[
+            0
+        ]
+        == 0
+    )
     mp_config = tmp_path / "mp.json"
     mp_config.write_text(json.dumps({**TINY_CONFIG, "base": "cpu_mp_explicit", "n_iters": 1, "log_every": 1}))
-    code, out, _ = vnla("train", "--data", root, "--config", mp_config, "--tasks", work / "explicit",
-                        "--out", tmp_path / "run")
+    code, out, _ = vnla(
+        "train", "--data", root, "--config", mp_config, "--tasks", work / "explicit", "--out", tmp_path / "run"
+    )
     assert code == 0 and "%" in out
     recorded = json.loads((tmp_path / "run" / "manifest.json").read_text())["data"]["task_files"]
     assert all(str(work / "explicit") in f["path"] for f in recorded.values())
@@ -231,8 +278,19 @@ def test_evaluate_infers_the_config_from_a_multi_priority_file(tiny, vnla, tmp_p
     root, _ = tiny
     work = tmp_path / "mp"
     assert vnla("gen-mp", "--data", root, "--type", "explicit", "--out", work, *MP_SMALL)[0] == 0
-    code, out, err = vnla("evaluate", "--data", root, "--tasks", work / "asknav_test_seen.json", "--policy", "teacher",
-                          "--seeds", "1", "--out", tmp_path / "e")
+    code, out, err = vnla(
+        "evaluate",
+        "--data",
+        root,
+        "--tasks",
+        work / "asknav_test_seen.json",
+        "--policy",
+        "teacher",
+        "--seeds",
+        "1",
+        "--out",
+        tmp_path / "e",
+    )
     assert code == 0 and "using config cpu_mp_explicit (episode length 60)" in err
     assert "task_success_rate 100.0 %" in out and " m," in out
     assert json.loads((tmp_path / "e" / "metrics.json").read_text())["task_success_rate"] == 1.0
@@ -258,12 +316,14 @@ def test_sigint_saves_a_checkpoint_and_resume_matches_a_straight_run(tiny, tmp_p
     sig = signal.SIGINT
     root, config = tiny
     base = [sys.executable, "-m", "cli", "train", "--data", str(root), "--config", str(config)]
-    straight = subprocess.run(base + ["--out", str(tmp_path / "a"), "--iters", "6"], cwd=REPO, capture_output=True,
-                              text=True)
+    straight = subprocess.run(
+        base + ["--out", str(tmp_path / "a"), "--iters", "6"], cwd=REPO, capture_output=True, text=True
+    )
     assert straight.returncode == 0, straight.stderr[-2000:]
     run = tmp_path / "b"
-    proc = subprocess.Popen(base + ["--out", str(run), "--iters", "6"], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        base + ["--out", str(run), "--iters", "6"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     seen: list[str] = []
     reader = threading.Thread(target=lambda: seen.extend(iter(lambda: proc.stderr.read(1), "")), daemon=True)
     reader.start()
@@ -350,6 +410,17 @@ def test_gzip_task_files_are_read_everywhere_and_deterministic(tiny, vnla, tmp_p
     assert files_of(root / "mp" / "explicit") == packed  # same seed, same bytes
     code, out, _ = vnla("validate", "--data", root)
     assert code == 0, out
-    code, out, _ = vnla("evaluate", "--data", root, "--tasks", root / "mp" / "explicit" / "asknav_test_seen.json.gz",
-                        "--policy", "teacher", "--seeds", "1", "--out", tmp_path / "e")
+    code, out, _ = vnla(
+        "evaluate",
+        "--data",
+        root,
+        "--tasks",
+        root / "mp" / "explicit" / "asknav_test_seen.json.gz",
+        "--policy",
+        "teacher",
+        "--seeds",
+        "1",
+        "--out",
+        tmp_path / "e",
+    )
     assert code == 0 and "task_success_rate 100.0 %" in out

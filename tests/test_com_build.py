@@ -35,18 +35,38 @@ def make_house(name: str, regions: list[str], objects: list[tuple[int, int]]) ->
         name=name,
         label="",
         bbox=(0, 0, 0, 10, 10, 3),
-        levels=pd.DataFrame({"num_regions": [0], "label": [""], **{c: [0.0] for c in
-                             ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")}}),
-        regions=pd.DataFrame({"level": [0] * len(regions), "label": regions, **{c: zeros(len(regions)) for c in
-                              ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi", "height")}}),
-        categories=pd.DataFrame({
-            "category_mapping_index": [m for m, _ in CATEGORIES],
-            "category_mapping_name": [n for _, n in CATEGORIES],
-            "mpcat40_index": [1] * len(CATEGORIES),
-            "mpcat40_name": ["x"] * len(CATEGORIES),
-        }),
-        objects=pd.DataFrame({"region": [r for r, _ in objects], "category": [c for _, c in objects],
-                              **{f"{v}{a}": zeros(len(objects)) for v in ("c", "a0", "a1", "r") for a in "xyz"}}),
+        levels=pd.DataFrame(
+            {
+                "num_regions": [0],
+                "label": [""],
+                **{c: [0.0] for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")},
+            }
+        ),
+        regions=pd.DataFrame(
+            {
+                "level": [0] * len(regions),
+                "label": regions,
+                **{
+                    c: zeros(len(regions))
+                    for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi", "height")
+                },
+            }
+        ),
+        categories=pd.DataFrame(
+            {
+                "category_mapping_index": [m for m, _ in CATEGORIES],
+                "category_mapping_name": [n for _, n in CATEGORIES],
+                "mpcat40_index": [1] * len(CATEGORIES),
+                "mpcat40_name": ["x"] * len(CATEGORIES),
+            }
+        ),
+        objects=pd.DataFrame(
+            {
+                "region": [r for r, _ in objects],
+                "category": [c for _, c in objects],
+                **{f"{v}{a}": zeros(len(objects)) for v in ("c", "a0", "a1", "r") for a in "xyz"},
+            }
+        ),
     )
 
 
@@ -265,8 +285,21 @@ def test_bad_crop_is_rejected_before_writing(tmp_path: Path, monkeypatch: pytest
 def test_same_inputs_same_bytes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     root = make_root(tmp_path, [HOUSE_A, HOUSE_B])
     for name in ("first", "second"):
-        assert run_cli(monkeypatch, "build-com", "--data", root, "--split", "all", "--norm", "row",
-                       "--out", root / "com" / name) == 0
+        assert (
+            run_cli(
+                monkeypatch,
+                "build-com",
+                "--data",
+                root,
+                "--split",
+                "all",
+                "--norm",
+                "row",
+                "--out",
+                root / "com" / name,
+            )
+            == 0
+        )
     first, second = ComPaths(root / "com" / "first"), ComPaths(root / "com" / "second")
     for a, b in zip(first.all(), second.all()):
         if a.suffix != ".json":
@@ -295,8 +328,9 @@ ROOM_LETTERS = region_letters()
 @st.composite
 def random_house(draw: st.DrawFn) -> House:
     letters = draw(st.lists(st.sampled_from(ROOM_LETTERS), min_size=1, max_size=5))
-    objects = draw(st.lists(st.tuples(st.integers(-1, len(letters) - 1), st.integers(-1, len(CATEGORIES) - 1)),
-                            max_size=15))
+    objects = draw(
+        st.lists(st.tuples(st.integers(-1, len(letters) - 1), st.integers(-1, len(CATEGORIES) - 1)), max_size=15)
+    )
     return make_house("h", letters, objects)
 
 

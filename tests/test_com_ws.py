@@ -102,8 +102,9 @@ def test_malformed_glove_text_names_the_line(tmp_path: Path) -> None:
 def test_cli_ws_raw_offline(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys, raw: np.ndarray) -> None:
     root = tmp_path / "root"
     root.mkdir()
-    monkeypatch.setattr(sys, "argv", ["vnla", "build-com", "--data", str(root), "--variant", "ws",
-                                      "--ws-normalisation", "none"])
+    monkeypatch.setattr(
+        sys, "argv", ["vnla", "build-com", "--data", str(root), "--variant", "ws", "--ws-normalisation", "none"]
+    )
     cli.main()
     assert "ws/none 320x320 from GloVe vectors" in capsys.readouterr().out
     paths = ComPaths(root / "com" / "ws_raw")

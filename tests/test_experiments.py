@@ -7,8 +7,8 @@ import re
 from pathlib import Path
 
 import pytest
-
 from agent_world import TINY_CONFIG, make_tiny_root
+
 from vnla_tools.agent.config import config_names, load_config
 from vnla_tools.agent.evaluator import evaluate
 from vnla_tools.agent.trainer import train
@@ -20,8 +20,17 @@ from vnla_tools.tasks.original import generate_original_tasks, parse_sizes
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "experiments.md"
 # configs of the experiments outside the tables (seed agents, mixed training, query ratio 1.0, COM variants)
-FURTHER = ("cpu_mp_explicit_seed", "cpu_mp_implicit_seed", "cpu_mp_explicit_mix05", "cpu_mp_explicit_mix075",
-           "cpu_mp_explicit_q1", "cpu_mp_implicit_q1", "cpu_com_row", "cpu_com_ws_raw", "cpu_com_all")
+FURTHER = (
+    "cpu_mp_explicit_seed",
+    "cpu_mp_implicit_seed",
+    "cpu_mp_explicit_mix05",
+    "cpu_mp_explicit_mix075",
+    "cpu_mp_explicit_q1",
+    "cpu_mp_implicit_q1",
+    "cpu_com_row",
+    "cpu_com_ws_raw",
+    "cpu_com_all",
+)
 TINY = {k: v for k, v in TINY_CONFIG.items() if k != "base"}
 TINY.update(n_iters=2, batch_size=4, log_every=2, save_every=2, val_max_tasks=2)
 
@@ -31,8 +40,13 @@ def root(tmp_path_factory):
     root = make_tiny_root(tmp_path_factory.mktemp("experiments") / "root")
     sizes = parse_sizes("train=24,val_seen=6,val_unseen=8,test_seen=6,test_unseen=8")
     generate_original_tasks(root, seed=1, kinds=["noroom"], tasks_per_house=sizes, workers=1, progress=False)
-    for variant, norm, options in (("com", "pmi", {}), ("ro", "pmi", {}), ("ws", "pmi", {}), ("com", "row", {}),
-                                   ("ws", "pmi", {"ws_normalisation": "none"})):
+    for variant, norm, options in (
+        ("com", "pmi", {}),
+        ("ro", "pmi", {}),
+        ("ws", "pmi", {}),
+        ("com", "row", {}),
+        ("ws", "pmi", {"ws_normalisation": "none"}),
+    ):
         build_com_files(root, variant=variant, norm=norm, **options)
     build_com_files(root, variant="com", split="all")
     for mp_type in ("explicit", "implicit", "noroom"):
@@ -81,8 +95,16 @@ def test_config_trains_and_evaluates(root, tmp_path, name, tables, eval_tasks):
     summary = train(config, root, run, progress=False)
     assert summary.iterations == 2 and (run / "checkpoints" / "last.pt").is_file()
     tasks = root.path / eval_tasks.format(split="test_seen") if eval_tasks else None
-    metrics, _ = evaluate(root, config, split="test_seen", seeds=[123], run_dir=run, tasks_file=tasks,
-                          out_dir=tmp_path / "eval", progress=False)
+    metrics, _ = evaluate(
+        root,
+        config,
+        split="test_seen",
+        seeds=[123],
+        run_dir=run,
+        tasks_file=tasks,
+        out_dir=tmp_path / "eval",
+        progress=False,
+    )
     assert metrics["num"] > 0
     key = "success_rate" if metrics["task_type"] in ("asknav", "noroom") else "task_success_rate"
     assert 0.0 <= metrics[key] <= 1.0
@@ -94,9 +116,15 @@ def test_reproduce_stages_and_errors(root, tmp_path):
     assert not any(n.startswith(("make-world", "gen-tasks", "gen-mp")) for n in names)  # the data root has them
     assert names[0].startswith("train Multi-priority VNLA (cpu_mp_explicit")
     assert [n for n in names if n.startswith("evaluate")] == [
-        f"evaluate Multi-priority VNLA on noroom_{s} (2 seeds)" for s in ("test_seen", "test_unseen")]
+        f"evaluate Multi-priority VNLA on noroom_{s} (2 seeds)" for s in ("test_seen", "test_unseen")
+    ]
     fresh, _ = reproduce_stages("3.4.6", tmp_path / "fresh", quick=True)
-    assert [n.split(" (")[0] for n, _ in fresh[:4]] == ["make-world", "gen-tasks", "build-com ro pmi", "build-com ws pmi"]
+    assert [n.split(" (")[0] for n, _ in fresh[:4]] == [
+        "make-world",
+        "gen-tasks",
+        "build-com ro pmi",
+        "build-com ws pmi",
+    ]
     with pytest.raises(DataError, match="Han's question-answer agent"):
         reproduce_stages("3.4.3", tmp_path / "han")
     with pytest.raises(DataError, match="unknown table '9.9.9'"):

@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from agent_world import TINY_CONFIG, make_tiny_root
+
 from vnla_tools.agent.checkpoint import load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,12 +31,34 @@ def tiny(tmp_path_factory):
 
 def command(name: str, root: Path, config: Path, out: Path) -> list[str]:
     args = {
-        "gen-mp": ["gen-mp", "--data", root, "--type", "explicit", "--per-house-cap", "40", "--eval-size", "10",
-                   "--out", out],
+        "gen-mp": [
+            "gen-mp",
+            "--data",
+            root,
+            "--type",
+            "explicit",
+            "--per-house-cap",
+            "40",
+            "--eval-size",
+            "10",
+            "--out",
+            out,
+        ],
         "build-com": ["build-com", "--data", root, "--variant", "ro", "--out", out / "ro_pmi"],
         "train": ["train", "--data", root, "--config", config, "--out", out, "--iters", "6"],
-        "evaluate": ["evaluate", "--data", root, "--config", config, "--policy", "teacher", "--seeds", "2",
-                     "--out", out],
+        "evaluate": [
+            "evaluate",
+            "--data",
+            root,
+            "--config",
+            config,
+            "--policy",
+            "teacher",
+            "--seeds",
+            "2",
+            "--out",
+            out,
+        ],
     }[name]
     return [sys.executable, "-m", "cli", *map(str, args)]
 
@@ -83,8 +105,9 @@ def test_killed_then_rerun_equals_an_uninterrupted_run(tiny, tmp_path, name):
     killed = 0
     for seed in KILL_SEEDS:
         out = tmp_path / f"killed{seed}"
-        proc = subprocess.Popen(command(name, root, config, out), cwd=REPO, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            command(name, root, config, out), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         try:
             proc.wait(timeout=random.Random(seed).uniform(0.5, 0.97) * duration)
         except subprocess.TimeoutExpired:

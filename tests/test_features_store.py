@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from world_helpers import small_world
+
+from vnla_tools.camera import TAN_HALF_HFOV, TAN_HALF_VFOV, VIEW_RANGE_M, view_axes
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import RealFeatureStore, SyntheticFeatureStore, open_feature_store
 from vnla_tools.io.house import read_house
 from vnla_tools.io.labels import object_table
-from vnla_tools.camera import TAN_HALF_HFOV, TAN_HALF_VFOV, VIEW_RANGE_M, view_axes
 
 
 def _batch(root: DataRoot, size: int, seed: int = 0):
@@ -36,7 +36,7 @@ def test_synthetic_store_shapes_dims_and_determinism() -> None:
     assert a.shape == (50, 256) and a.dtype == np.float32 and np.isfinite(a).all()
     assert np.array_equal(a, open_feature_store(root).features(list(scans), vps, views))
     # a batch is the same as its rows one by one
-    one = np.concatenate([store.features(scans[i:i + 1], vps[i:i + 1], views[i:i + 1]) for i in range(5)])
+    one = np.concatenate([store.features(scans[i : i + 1], vps[i : i + 1], views[i : i + 1]) for i in range(5)])
     assert np.allclose(one, a[:5], atol=1e-5)
     wide = open_feature_store(root, dim=2048).features(scans, vps, views)
     assert wide.shape == (50, 2048)
@@ -67,7 +67,9 @@ def test_labels_in_view_match_house_objects_geometry() -> None:
     house = read_house(root.house_file(scan))
     graph = load_graphs(root, [scan])[scan]
     cat_to_label = {c: i for i, c in enumerate(object_table()["category_mapping_index"])}
-    obj_label = np.array([cat_to_label[house.categories["category_mapping_index"][c]] for c in house.objects["category"]])
+    obj_label = np.array(
+        [cat_to_label[house.categories["category_mapping_index"][c]] for c in house.objects["category"]]
+    )
     centres = house.objects[["cx", "cy", "cz"]].to_numpy()
     obj_region = house.objects["region"].to_numpy()
     pano_region = house.panoramas["region"].to_numpy()
@@ -114,9 +116,17 @@ def _real_root(tmp_path: Path) -> tuple[DataRoot, dict]:
     expected = {}
     rows = []
     for scan, ids in (("scanAAAAAAA", ["a" * 32, "b" * 32, "c" * 32]), ("scanBBBBBBB", ["d" * 32])):
-        items = [{"image_id": i, "pose": [1, 0, 0, k, 0, 1, 0, 0, 0, 0, 1, 1.5, 0, 0, 0, 1], "included": True,
-                  "visible": [True] * len(ids), "unobstructed": [j != k for j in range(len(ids))], "height": 1.5}
-                 for k, i in enumerate(ids)]
+        items = [
+            {
+                "image_id": i,
+                "pose": [1, 0, 0, k, 0, 1, 0, 0, 0, 0, 1, 1.5, 0, 0, 0, 1],
+                "included": True,
+                "visible": [True] * len(ids),
+                "unobstructed": [j != k for j in range(len(ids))],
+                "height": 1.5,
+            }
+            for k, i in enumerate(ids)
+        ]
         root.connectivity_file(scan).write_text(json.dumps(items))
         for k, vp in enumerate(ids):
             feats = rng.standard_normal((36, 2048)).astype(np.float32)

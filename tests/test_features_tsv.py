@@ -22,9 +22,17 @@ def _root(tmp_path: Path, excluded: str | None = None) -> DataRoot:
     root = DataRoot(tmp_path / "real")
     (root.path / "connectivity").mkdir(parents=True)
     for scan, ids in SCANS.items():
-        items = [{"image_id": i, "included": i != excluded, "pose": [0.0] * 16, "height": 1.5,
-                  "visible": [True] * len(ids), "unobstructed": [j != k for j in range(len(ids))]}
-                 for k, i in enumerate(ids)]
+        items = [
+            {
+                "image_id": i,
+                "included": i != excluded,
+                "pose": [0.0] * 16,
+                "height": 1.5,
+                "visible": [True] * len(ids),
+                "unobstructed": [j != k for j in range(len(ids))],
+            }
+            for k, i in enumerate(ids)
+        ]
         root.connectivity_file(scan).write_text(json.dumps(items))
     return root
 
@@ -109,13 +117,16 @@ def test_small_dim_conversion_round_trip(tmp_path):
     assert paths.keys.read_text().split() == ["s_v0", "s_v1", "s_v2"]
 
 
-@pytest.mark.parametrize("bad, line, field, message", [
-    (lambda r: r.replace(b"\t60\t", b"\t"), 2, None, "6 tab-separated fields"),
-    (lambda r: r[:-8] + b"!!!!!!!!", 2, "features", "base64"),
-    (lambda r: r.replace(b"\t480\t", b"\tabc\t"), 2, "image_h", "not a number"),
-    (lambda r: r.rsplit(b"\t", 1)[0] + b"\tAAAAAAAA", 2, "features", "36x2"),
-    (lambda r: r.replace(b"s\tv1", b"s\tv0"), 2, "viewpointId", "duplicate row for s_v0 .first on line 1"),
-])
+@pytest.mark.parametrize(
+    "bad, line, field, message",
+    [
+        (lambda r: r.replace(b"\t60\t", b"\t"), 2, None, "6 tab-separated fields"),
+        (lambda r: r[:-8] + b"!!!!!!!!", 2, "features", "base64"),
+        (lambda r: r.replace(b"\t480\t", b"\tabc\t"), 2, "image_h", "not a number"),
+        (lambda r: r.rsplit(b"\t", 1)[0] + b"\tAAAAAAAA", 2, "features", "36x2"),
+        (lambda r: r.replace(b"s\tv1", b"s\tv0"), 2, "viewpointId", "duplicate row for s_v0 .first on line 1"),
+    ],
+)
 def test_bad_rows_are_located_and_nothing_is_written(tmp_path, bad, line, field, message):
     rows = [_row(b"s", f"v{k}".encode(), np.ones(72)) for k in range(3)]
     rows[1] = bad(rows[1])

@@ -82,7 +82,8 @@ def test_distances_and_paths_equal_networkx(real_root, test_scans):
         ids = graph.shortest_path(graph.ids[nodes[0]], graph.ids[nodes[-1]])
         assert ids[0] == graph.ids[nodes[0]] and ids[-1] == graph.ids[nodes[-1]]
         assert graph.distance(graph.ids[nodes[0]], graph.ids[nodes[-1]]) == pytest.approx(
-            nx.dijkstra_path_length(reference, nodes[0], nodes[-1]), abs=1e-9)
+            nx.dijkstra_path_length(reference, nodes[0], nodes[-1]), abs=1e-9
+        )
 
 
 def write_items(tmp_path, items, name="s_connectivity.json"):
@@ -94,8 +95,17 @@ def write_items(tmp_path, items, name="s_connectivity.json"):
 def good_items() -> list[dict]:
     poses = [[1, 0, 0, x, 0, 1, 0, 0.0, 0, 0, 1, 1.5, 0, 0, 0, 1] for x in (0.0, 1.0, 2.5)]
     free = [[False, True, False], [True, False, True], [False, True, False]]
-    return [{"image_id": f"{k:032x}", "pose": poses[k], "included": True, "visible": free[k],
-             "unobstructed": free[k], "height": 1.5} for k in range(3)]
+    return [
+        {
+            "image_id": f"{k:032x}",
+            "pose": poses[k],
+            "included": True,
+            "visible": free[k],
+            "unobstructed": free[k],
+            "height": 1.5,
+        }
+        for k in range(3)
+    ]
 
 
 def test_small_graph_and_excluded_viewpoint(tmp_path):
@@ -112,18 +122,21 @@ def test_small_graph_and_excluded_viewpoint(tmp_path):
         graph.ix("nope")
 
 
-@pytest.mark.parametrize("damage, field", [
-    (lambda items: items[1].pop("pose"), "pose"),
-    (lambda items: items[1].__setitem__("pose", [0] * 15), "pose"),
-    (lambda items: items[1].__setitem__("pose", ["x"] * 16), "pose"),
-    (lambda items: items[2].pop("image_id"), "image_id"),
-    (lambda items: items[2].__setitem__("image_id", 5), "image_id"),
-    (lambda items: items[0].__setitem__("included", "yes"), "included"),
-    (lambda items: items[0].__setitem__("unobstructed", [False, True]), "unobstructed"),
-    (lambda items: items[0].__setitem__("unobstructed", [False, True, True]), "unobstructed"),
-    (lambda items: items[0].__setitem__("visible", [0, 1, 0]), "visible"),
-    (lambda items: items[2].__setitem__("image_id", items[0]["image_id"]), "image_id"),
-])
+@pytest.mark.parametrize(
+    "damage, field",
+    [
+        (lambda items: items[1].pop("pose"), "pose"),
+        (lambda items: items[1].__setitem__("pose", [0] * 15), "pose"),
+        (lambda items: items[1].__setitem__("pose", ["x"] * 16), "pose"),
+        (lambda items: items[2].pop("image_id"), "image_id"),
+        (lambda items: items[2].__setitem__("image_id", 5), "image_id"),
+        (lambda items: items[0].__setitem__("included", "yes"), "included"),
+        (lambda items: items[0].__setitem__("unobstructed", [False, True]), "unobstructed"),
+        (lambda items: items[0].__setitem__("unobstructed", [False, True, True]), "unobstructed"),
+        (lambda items: items[0].__setitem__("visible", [0, 1, 0]), "visible"),
+        (lambda items: items[2].__setitem__("image_id", items[0]["image_id"]), "image_id"),
+    ],
+)
 def test_malformed_items(tmp_path, damage, field):
     items = good_items()
     damage(items)

@@ -24,14 +24,23 @@ from vnla_tools.io.panorama_regions import (
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 FLOATS = st.floats(allow_nan=False, allow_infinity=False, width=64)
 WORD = st.text(alphabet=string.ascii_letters + string.digits + "_/#.()-", min_size=0, max_size=8).filter(
-    lambda s: s != "-")
+    lambda s: s != "-"
+)
 CATEGORY = st.text(alphabet=string.ascii_letters + " /_", min_size=0, max_size=12)
 HEX32 = st.text(alphabet="0123456789abcdef", min_size=32, max_size=32)
 # Referenced table of each reference column (the rest are free integers).
-REFS = {("regions", "level"): "levels", ("portals", "region0"): "regions", ("portals", "region1"): "regions",
-        ("surfaces", "region"): "regions", ("vertices", "surface"): "surfaces", ("panoramas", "region"): "regions",
-        ("images", "panorama"): "panoramas", ("objects", "region"): "regions", ("objects", "category"): "categories",
-        ("segments", "object"): "objects"}
+REFS = {
+    ("regions", "level"): "levels",
+    ("portals", "region0"): "regions",
+    ("portals", "region1"): "regions",
+    ("surfaces", "region"): "regions",
+    ("vertices", "surface"): "surfaces",
+    ("panoramas", "region"): "regions",
+    ("images", "panorama"): "panoramas",
+    ("objects", "region"): "regions",
+    ("objects", "category"): "categories",
+    ("segments", "object"): "objects",
+}
 
 
 @st.composite
@@ -181,17 +190,34 @@ def test_wrong_header(tmp_path, first):
 def small_house() -> House:
     pos = {c: [0.0, 1.0] for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")}
     return House(
-        "scanA", "", (0, 0, 0, 5, 5, 3),
+        "scanA",
+        "",
+        (0, 0, 0, 5, 5, 3),
         levels=pd.DataFrame({"num_regions": [0], "label": [""], **{k: v[:1] for k, v in pos.items()}}),
         regions=pd.DataFrame({"level": [0, 0], "label": ["k", "l"], "height": [2.5, 2.5], **pos}),
-        portals=pd.DataFrame({"region0": [0], "region1": [1], "label": ["door"],
-                              **{f"p{c}{a}": [0.5] for c in "01" for a in "xyz"}}),
-        panoramas=pd.DataFrame({"name": ["a" * 32, "b" * 32, "c" * 32], "region": [0, 1, -1],
-                                "px": [0.0, 1.0, 2.0], "py": [0.0, 0.0, 0.0], "pz": [1.5, 1.5, 1.5]}),
-        categories=pd.DataFrame({"category_mapping_index": [34], "category_mapping_name": ["armchair"],
-                                 "mpcat40_index": [3], "mpcat40_name": ["chair"]}),
-        objects=pd.DataFrame({"region": [1], "category": [0],
-                              **{f"{v}{a}": [0.25] for v in ("c", "a0", "a1", "r") for a in "xyz"}}),
+        portals=pd.DataFrame(
+            {"region0": [0], "region1": [1], "label": ["door"], **{f"p{c}{a}": [0.5] for c in "01" for a in "xyz"}}
+        ),
+        panoramas=pd.DataFrame(
+            {
+                "name": ["a" * 32, "b" * 32, "c" * 32],
+                "region": [0, 1, -1],
+                "px": [0.0, 1.0, 2.0],
+                "py": [0.0, 0.0, 0.0],
+                "pz": [1.5, 1.5, 1.5],
+            }
+        ),
+        categories=pd.DataFrame(
+            {
+                "category_mapping_index": [34],
+                "category_mapping_name": ["armchair"],
+                "mpcat40_index": [3],
+                "mpcat40_name": ["chair"],
+            }
+        ),
+        objects=pd.DataFrame(
+            {"region": [1], "category": [0], **{f"{v}{a}": [0.25] for v in ("c", "a0", "a1", "r") for a in "xyz"}}
+        ),
     )
 
 
@@ -205,8 +231,17 @@ def test_constructed_house_tables():
         House("x", regions=pd.DataFrame({"level": [0], "label": ["k"]}))
     assert err.value.field == "px"
     with pytest.raises(DataError):
-        House("x", regions=pd.DataFrame({"level": [0], "label": ["Q"], "height": [1.0],
-                                         **{c: [0.0] for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")}}))
+        House(
+            "x",
+            regions=pd.DataFrame(
+                {
+                    "level": [0],
+                    "label": ["Q"],
+                    "height": [1.0],
+                    **{c: [0.0] for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")},
+                }
+            ),
+        )
 
 
 def test_writer_rejects_unrepresentable_text(tmp_path):
@@ -242,8 +277,13 @@ def test_index_must_match_position(tmp_path):
 def test_read_version_1_0(tmp_path):
     path = tmp_path / "old.house"
     h = "H scanA - 0 1 0 0 1 1 0 0 0 0 0 0 0 0 5 5 3 0 0 0 0 0"
-    lines = ["ASCII 1.0", h, "L 0 0 - 0 0 0 0 0 0 1 1 1 0 0 0 0 0", "R 0 0 0 0 k 1 1 1 0 0 0 2 2 2 2.5 0 0 0 0",
-             "P " + "f" * 32 + " 0 0 0 1 1 1.5 0 0 0 0 0"]
+    lines = [
+        "ASCII 1.0",
+        h,
+        "L 0 0 - 0 0 0 0 0 0 1 1 1 0 0 0 0 0",
+        "R 0 0 0 0 k 1 1 1 0 0 0 2 2 2 2.5 0 0 0 0",
+        "P " + "f" * 32 + " 0 0 0 1 1 1.5 0 0 0 0 0",
+    ]
     path.write_text("\n".join(lines) + "\n")
     house = read_house(path)
     assert house.version == "1.0" and house.bbox == (0, 0, 0, 5, 5, 3)

@@ -47,10 +47,19 @@ def original_item(graph) -> dict:
     a, b, _ = far_pair(graph)
     path = graph.shortest_path(a, b)
     return {
-        "scan": SCAN, "path_id": 7, "paths": [path], "distances": [graph.distance(a, b)], "heading": 0.5236,
-        "instructions": ["find an armchair in the living room ."], "object_name": "armchair",
-        "object_indices": [3, 4], "end_regions": [2], "end_region_name": "living room", "start_region": 0,
-        "start_region_name": "kitchen", "trajectories": [[[1, 0, 0], [0, 1, 0], [0, 0, 0]]],
+        "scan": SCAN,
+        "path_id": 7,
+        "paths": [path],
+        "distances": [graph.distance(a, b)],
+        "heading": 0.5236,
+        "instructions": ["find an armchair in the living room ."],
+        "object_name": "armchair",
+        "object_indices": [3, 4],
+        "end_regions": [2],
+        "end_region_name": "living room",
+        "start_region": 0,
+        "start_region_name": "kitchen",
+        "trajectories": [[[1, 0, 0], [0, 1, 0], [0, 0, 0]]],
     }
 
 
@@ -58,12 +67,24 @@ def mp_item(graph, implicit: bool = False) -> dict:
     a, b, c = far_pair(graph)
     path = graph.shortest_path(a, b) + graph.shortest_path(b, c)[1:]
     item = {
-        "scan": SCAN, "instr_id": 1, "instruction": "first find a bed in the bedroom . then find a sink in the bathroom .",
-        "start_viewpoint": a, "initial_heading": 0.0, "start_region": 0, "start_region_name": "kitchen",
-        "first_goal_viewpoints": [b], "second_goal_viewpoints": [c], "first_end_regions": [1],
-        "first_end_region_name": "bedroom", "second_end_region": [2], "second_end_region_name": "bathroom",
-        "first_object_name": "bed", "second_object_name": "sink", "first_object_indices": [1],
-        "second_object_indices": [5, 6], "paths": [path],
+        "scan": SCAN,
+        "instr_id": 1,
+        "instruction": "first find a bed in the bedroom . then find a sink in the bathroom .",
+        "start_viewpoint": a,
+        "initial_heading": 0.0,
+        "start_region": 0,
+        "start_region_name": "kitchen",
+        "first_goal_viewpoints": [b],
+        "second_goal_viewpoints": [c],
+        "first_end_regions": [1],
+        "first_end_region_name": "bedroom",
+        "second_end_region": [2],
+        "second_end_region_name": "bathroom",
+        "first_object_name": "bed",
+        "second_object_name": "sink",
+        "first_object_indices": [1],
+        "second_object_indices": [5, 6],
+        "paths": [path],
         "trajectories": [[[1, 0, 0], [0, 0, 0], [1, 0, 0], [0, 0, 0]]],
     }
     if implicit:
@@ -75,12 +96,22 @@ def mp_n_item(graph) -> dict:
     a, b, c = far_pair(graph)
     path = graph.shortest_path(a, b) + graph.shortest_path(b, c)[1:] + graph.shortest_path(c, a)[1:]
     return {
-        "scan": SCAN, "instr_id": 2, "instruction": "first find a bed . then find a sink . then find a tv .",
-        "start_viewpoint": a, "initial_heading": 0.0, "start_region": 0, "start_region_name": "kitchen",
-        "num_subtasks": 3, "goal_viewpoints_per_subtask": [[b], [c], [a]], "end_regions_per_subtask": [[1], [2], [0]],
-        "end_region_name_per_subtask": ["bedroom", "bathroom", "kitchen"], "object_name_per_subtask": ["bed", "sink", "tv"],
-        "object_indices_per_subtask": [[1], [2], [3]], "instruction_per_subtask": ["find a bed .", "find a sink .", "find a tv ."],
-        "source_path_ids": [1, 2, 3], "paths": [path],
+        "scan": SCAN,
+        "instr_id": 2,
+        "instruction": "first find a bed . then find a sink . then find a tv .",
+        "start_viewpoint": a,
+        "initial_heading": 0.0,
+        "start_region": 0,
+        "start_region_name": "kitchen",
+        "num_subtasks": 3,
+        "goal_viewpoints_per_subtask": [[b], [c], [a]],
+        "end_regions_per_subtask": [[1], [2], [0]],
+        "end_region_name_per_subtask": ["bedroom", "bathroom", "kitchen"],
+        "object_name_per_subtask": ["bed", "sink", "tv"],
+        "object_indices_per_subtask": [[1], [2], [3]],
+        "instruction_per_subtask": ["find a bed .", "find a sink .", "find a tv ."],
+        "source_path_ids": [1, 2, 3],
+        "paths": [path],
         "trajectories": [[[1, 0, 0], [0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0]]],
     }
 
@@ -89,12 +120,17 @@ def test_n_subtask_items(graphs):
     item = mp_n_item(graphs[SCAN])
     assert detect_task_format([item]) == "multipriority_n"
     check_tasks([item], graphs)
-    off_path = next(vp for vp, node in zip(graphs[SCAN].ids, graphs[SCAN].is_node) if node and vp not in item["paths"][0])
-    bad = copy.deepcopy(item); bad["goal_viewpoints_per_subtask"][1] = [off_path]
+    off_path = next(
+        vp for vp, node in zip(graphs[SCAN].ids, graphs[SCAN].is_node) if node and vp not in item["paths"][0]
+    )
+    bad = copy.deepcopy(item)
+    bad["goal_viewpoints_per_subtask"][1] = [off_path]
     assert graph_problems([bad], graphs, "multipriority_n")[0].field == "paths[0]"
-    bad = copy.deepcopy(item); bad["object_name_per_subtask"].pop()
+    bad = copy.deepcopy(item)
+    bad["object_name_per_subtask"].pop()
     assert graph_problems([bad], graphs, "multipriority_n")[0].field == "object_name_per_subtask"
-    bad = copy.deepcopy(item); bad["trajectories"][0].pop(1)
+    bad = copy.deepcopy(item)
+    bad["trajectories"][0].pop(1)
     assert graph_problems([bad], graphs, "multipriority_n")[0].field == "trajectories[0]"
 
 
@@ -109,8 +145,11 @@ def test_schemas_are_valid_draft7():
 
 def test_read_write_round_trip_and_detection(tmp_path, graphs):
     graph = graphs[SCAN]
-    for items, kind in (([original_item(graph)], "original"), ([mp_item(graph), mp_item(graph, True)], "multipriority"),
-                        ([transform_original(original_item(graph))], "transformed")):
+    for items, kind in (
+        ([original_item(graph)], "original"),
+        ([mp_item(graph), mp_item(graph, True)], "multipriority"),
+        ([transform_original(original_item(graph))], "transformed"),
+    ):
         path = tmp_path / f"{kind}.json"
         write_tasks(path, items)
         assert detect_task_format(items) == kind
@@ -142,13 +181,16 @@ def test_missing_key_names_task_and_key(tmp_path, graphs, key):
     assert err.value.field == key and err.value.path == str(path)
 
 
-@pytest.mark.parametrize("change, field", [
-    (lambda t: t["paths"][0].__setitem__(1, 5), "paths[0][1]"),
-    (lambda t: t.__setitem__("heading", "north"), "heading"),
-    (lambda t: t["trajectories"][0].__setitem__(0, [1, 0]), "trajectories[0][0]"),
-    (lambda t: t.__setitem__("object_indices", [[1, 2]]), "object_indices[0]"),
-    (lambda t: t.__setitem__("path_id", True), "path_id"),
-])
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        (lambda t: t["paths"][0].__setitem__(1, 5), "paths[0][1]"),
+        (lambda t: t.__setitem__("heading", "north"), "heading"),
+        (lambda t: t["trajectories"][0].__setitem__(0, [1, 0]), "trajectories[0][0]"),
+        (lambda t: t.__setitem__("object_indices", [[1, 2]]), "object_indices[0]"),
+        (lambda t: t.__setitem__("path_id", True), "path_id"),
+    ],
+)
 def test_wrong_types_are_located(tmp_path, graphs, change, field):
     items = [original_item(graphs[SCAN]) for _ in range(3)]
     change(items[2])
@@ -203,11 +245,21 @@ def test_graph_checks(graphs):
     graph = graphs[SCAN]
     good = original_item(graph)
     cases = []
-    bad = copy.deepcopy(good); bad["scan"] = "nope"; cases.append((bad, "scan", "unknown scan"))
-    bad = copy.deepcopy(good); bad["paths"][0][1] = "f" * 32; cases.append((bad, "paths[0][1]", "unknown viewpoint"))
-    bad = copy.deepcopy(good); del bad["paths"][0][1]; cases.append((bad, "paths[0][1]", "not an edge"))
-    bad = copy.deepcopy(good); bad["trajectories"][0].pop(); cases.append((bad, "trajectories[0]", "stop"))
-    bad = copy.deepcopy(good); bad["object_name"] = "spaceship"; cases.append((bad, "object_name", "accepted"))
+    bad = copy.deepcopy(good)
+    bad["scan"] = "nope"
+    cases.append((bad, "scan", "unknown scan"))
+    bad = copy.deepcopy(good)
+    bad["paths"][0][1] = "f" * 32
+    cases.append((bad, "paths[0][1]", "unknown viewpoint"))
+    bad = copy.deepcopy(good)
+    del bad["paths"][0][1]
+    cases.append((bad, "paths[0][1]", "not an edge"))
+    bad = copy.deepcopy(good)
+    bad["trajectories"][0].pop()
+    cases.append((bad, "trajectories[0]", "stop"))
+    bad = copy.deepcopy(good)
+    bad["object_name"] = "spaceship"
+    cases.append((bad, "object_name", "accepted"))
     for item, field, words in cases:
         problems = graph_problems([good, item], graphs, "original")
         assert len(problems) == 1 and problems[0].index == 1 and problems[0].field == field, problems
@@ -216,14 +268,20 @@ def test_graph_checks(graphs):
             check_tasks([good, item], graphs)
         assert err.value.field == field
     mp = mp_item(graph)
-    bad = copy.deepcopy(mp); bad["trajectories"][0] = [[0, 0, 0]]
+    bad = copy.deepcopy(mp)
+    bad["trajectories"][0] = [[0, 0, 0]]
     assert graph_problems([bad], graphs, "multipriority")[0].field == "trajectories[0]"
-    bad = copy.deepcopy(mp); bad["second_goal_viewpoints"] = [mp["first_goal_viewpoints"][0]]
+    bad = copy.deepcopy(mp)
+    bad["second_goal_viewpoints"] = [mp["first_goal_viewpoints"][0]]
     assert graph_problems([bad], graphs, "multipriority")[0].field == "paths[0]"
 
 
 JSON_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=3),
+    st.none()
+    | st.booleans()
+    | st.integers(-5, 5)
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=3),
     lambda children: st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=3), children, max_size=3),
     max_leaves=8,
 )
@@ -256,8 +314,12 @@ def test_fast_checker_agrees_with_jsonschema(graphs, data, kind):
     from vnla_tools.io.tasks import _item_schema, item_is_valid
 
     graph = graphs[SCAN]
-    base = {"original": original_item, "transformed": lambda g: transform_original(original_item(g)),
-            "multipriority": lambda g: mp_item(g, implicit=True), "multipriority_n": mp_n_item}[kind](graph)
+    base = {
+        "original": original_item,
+        "transformed": lambda g: transform_original(original_item(g)),
+        "multipriority": lambda g: mp_item(g, implicit=True),
+        "multipriority_n": mp_n_item,
+    }[kind](graph)
     item = _mutate(copy.deepcopy(base), data)
     schema = _item_schema(kind)
     assert item_is_valid(kind, item) == jsonschema.Draft7Validator(schema).is_valid(item)

@@ -26,14 +26,30 @@ def house_for(graph, scan: str) -> House:
     n = graph.num_viewpoints
     box = {c: [0.0, 1.0] for c in ("px", "py", "pz", "xlo", "ylo", "zlo", "xhi", "yhi", "zhi")}
     return House(
-        scan, "", (0, 0, 0, 10, 10, 3),
+        scan,
+        "",
+        (0, 0, 0, 10, 10, 3),
         regions=pd.DataFrame({"level": [-1, -1], "label": ["k", "l"], "height": [2.5, 2.5], **box}),
-        panoramas=pd.DataFrame({"name": graph.ids, "region": [k % 2 for k in range(n)],
-                                "px": graph.positions[:, 0], "py": graph.positions[:, 1], "pz": graph.positions[:, 2]}),
-        categories=pd.DataFrame({"category_mapping_index": [34], "category_mapping_name": ["armchair"],
-                                 "mpcat40_index": [3], "mpcat40_name": ["chair"]}),
-        objects=pd.DataFrame({"region": [1], "category": [0],
-                              **{f"{v}{a}": [0.5] for v in ("c", "a0", "a1", "r") for a in "xyz"}}),
+        panoramas=pd.DataFrame(
+            {
+                "name": graph.ids,
+                "region": [k % 2 for k in range(n)],
+                "px": graph.positions[:, 0],
+                "py": graph.positions[:, 1],
+                "pz": graph.positions[:, 2],
+            }
+        ),
+        categories=pd.DataFrame(
+            {
+                "category_mapping_index": [34],
+                "category_mapping_name": ["armchair"],
+                "mpcat40_index": [3],
+                "mpcat40_name": ["chair"],
+            }
+        ),
+        objects=pd.DataFrame(
+            {"region": [1], "category": [0], **{f"{v}{a}": [0.5] for v in ("c", "a0", "a1", "r") for a in "xyz"}}
+        ),
     )
 
 
@@ -42,10 +58,20 @@ def task_for(graph, scan: str) -> dict:
 
     nodes = np.nonzero(graph.is_node)[0]
     a, b = graph.ids[int(nodes[0])], graph.ids[int(nodes[-1])]
-    return {"scan": scan, "path_id": 1, "paths": [graph.shortest_path(a, b)], "heading": 0.0,
-            "instructions": ["find an armchair in the living room ."], "object_name": "armchair",
-            "object_indices": [0], "end_regions": [1], "end_region_name": "living room", "start_region": 0,
-            "start_region_name": "kitchen", "trajectories": [[[1, 0, 0], [0, 0, 0]]]}
+    return {
+        "scan": scan,
+        "path_id": 1,
+        "paths": [graph.shortest_path(a, b)],
+        "heading": 0.0,
+        "instructions": ["find an armchair in the living room ."],
+        "object_name": "armchair",
+        "object_indices": [0],
+        "end_regions": [1],
+        "end_region_name": "living room",
+        "start_region": 0,
+        "start_region_name": "kitchen",
+        "trajectories": [[[1, 0, 0], [0, 0, 0]]],
+    }
 
 
 @pytest.fixture()

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from test_metrics_support import episode, line_graph, table, vps
+
 from vnla_tools.errors import DataError
 from vnla_tools.metrics import (
     check_trajectory_edges,

@@ -7,8 +7,8 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from test_metrics_support import episode, line_graph, table
+
 from vnla_tools.errors import DataError
 from vnla_tools.metrics import HISTOGRAM_LABELS, ask_reason_breakdown, help_histogram, reason_group
 
@@ -28,7 +28,9 @@ def test_bins_are_right_closed_intervals() -> None:
     # L = 10: step i -> t = (i+1)/10 lands exactly on the right edge of bin i
     rows = [ep(10, [(i, "deviate") for i in range(10)])]
     h = help_histogram(table(rows))
-    assert h["labels"] == list(HISTOGRAM_LABELS) == ["0.1", "0.2", "0.3", "0.4", "0.5", "0.6", "0.7", "0.8", "0.9", "1.0"]
+    assert (
+        h["labels"] == list(HISTOGRAM_LABELS) == ["0.1", "0.2", "0.3", "0.4", "0.5", "0.6", "0.7", "0.8", "0.9", "1.0"]
+    )
     assert h["counts"] == [1] * 10
     # L = 20: steps 1 (t=0.1) and 2 (t=0.15) -> bins (0,0.1] and (0.1,0.2]; step 0 (t=0.05) -> (0,0.1]
     h = help_histogram(table([ep(20, [(0, "x"), (1, "x"), (2, "x")])]))

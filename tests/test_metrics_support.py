@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-
-from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
 from nav_helpers import chain_edges, make_graph
 
+from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
 from vnla_tools.io.connectivity import NavGraph
 
 

@@ -6,11 +6,22 @@ import math
 
 import numpy as np
 import pytest
-
 from nav_helpers import make_graph
+
 from vnla_tools.errors import DataError
 from vnla_tools.nav.actions import (
-    DOWN, END, FIRST_GOAL, FORWARD, IGNORE, LEFT, RIGHT, START, UP, agent_to_sim, forward_actions, sim_to_agent,
+    DOWN,
+    END,
+    FIRST_GOAL,
+    FORWARD,
+    IGNORE,
+    LEFT,
+    RIGHT,
+    START,
+    UP,
+    agent_to_sim,
+    forward_actions,
+    sim_to_agent,
 )
 from vnla_tools.nav.sim import BatchSimulator
 

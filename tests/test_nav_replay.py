@@ -6,9 +6,9 @@ import json
 
 import pytest
 from click.testing import CliRunner
+from nav_helpers import GOLDEN_TEACHER, GOLDEN_TRACES, read_jsonl
 
 from cli import vnla
-from nav_helpers import GOLDEN_TEACHER, GOLDEN_TRACES, read_jsonl
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.nav.replay import check_recordings

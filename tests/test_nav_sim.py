@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from nav_helpers import GOLDEN_TRACES, make_graph, read_jsonl
+
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.nav.sim import CANDIDATE_COS, BatchSimulator, snap_elevation_level, snap_heading_step
@@ -45,8 +45,10 @@ def assert_states_match(sim: BatchSimulator, gold: list[dict], where: str) -> No
 def test_every_golden_trace_replays_exactly(traces, golden_sim):
     sim = golden_sim.copy()
     sim.new_episodes(
-        [r["scan"] for r in traces], [r["start_viewpoint"] for r in traces],
-        [r["start_heading"] for r in traces], [r["start_elevation"] for r in traces],
+        [r["scan"] for r in traces],
+        [r["start_viewpoint"] for r in traces],
+        [r["start_heading"] for r in traces],
+        [r["start_elevation"] for r in traces],
     )
     assert_states_match(sim, [r["initial_state"] for r in traces], "initial state")
     n_steps = len(traces[0]["steps"])
@@ -58,7 +60,9 @@ def test_every_golden_trace_replays_exactly(traces, golden_sim):
 
 def test_array_interface_is_consistent(traces, golden_sim):
     sim = golden_sim.copy()
-    sim.new_episodes([r["scan"] for r in traces], [r["start_viewpoint"] for r in traces], [r["start_heading"] for r in traces])
+    sim.new_episodes(
+        [r["scan"] for r in traces], [r["start_viewpoint"] for r in traces], [r["start_heading"] for r in traces]
+    )
     t = sim.tables
     assert sim.nav_ix.shape == sim.nav_mask.shape == sim.nav_rel_heading.shape == (len(traces), sim.K)
     assert (sim.nav_ix[:, 0] == sim.viewpoint_ix).all()
@@ -124,7 +128,13 @@ def test_elevation_snaps_with_exclusive_thresholds():
 def toy_sim():
     # p0 at the origin; p1 straight ahead (+y), p2 at 35 deg right, p3 behind, p4 not included.
     graph = make_graph(
-        [(0, 0, 0), (0, 2, 0), (2 * math.sin(math.radians(35)), 2 * math.cos(math.radians(35)), 0), (0, -2, 0), (1, 1, 0)],
+        [
+            (0, 0, 0),
+            (0, 2, 0),
+            (2 * math.sin(math.radians(35)), 2 * math.cos(math.radians(35)), 0),
+            (0, -2, 0),
+            (1, 1, 0),
+        ],
         [(0, 1), (0, 2), (0, 3), (0, 4)],
         included=[1, 1, 1, 1, 0],
     )
@@ -197,7 +207,9 @@ def test_random_walks_keep_list_invariants(golden_sim, moves, seed):
     sim = golden_sim.copy()
     rng = np.random.default_rng(seed)
     g = sim.tables.graphs[sim.scans[0]]
-    sim.new_episodes([sim.scans[0]] * 3, [g.ids[i] for i in rng.choice(np.flatnonzero(g.included), 3)], rng.random(3) * 7 - 0.5)
+    sim.new_episodes(
+        [sim.scans[0]] * 3, [g.ids[i] for i in rng.choice(np.flatnonzero(g.included), 3)], rng.random(3) * 7 - 0.5
+    )
     turns = [[0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, 0, 0]]
     for kind, u in moves:
         acts = np.array([turns[kind]] * 3) if kind < 5 else np.zeros((3, 3), dtype=int)

@@ -7,8 +7,8 @@ import warnings
 
 import numpy as np
 import pytest
-
 from nav_helpers import GOLDEN_TEACHER, make_graph, read_jsonl
+
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.nav.sim import BatchSimulator
@@ -33,8 +33,11 @@ def graphs(golden, real_root):
 
 def test_every_golden_trajectory_action_for_action(golden, graphs):
     rolled = teacher_trajectories_batch(
-        graphs, [r["scan"] for r in golden], [r["start_viewpoint"] for r in golden],
-        [r["start_heading"] for r in golden], [[r["goal_viewpoints"]] for r in golden],
+        graphs,
+        [r["scan"] for r in golden],
+        [r["start_viewpoint"] for r in golden],
+        [r["start_heading"] for r in golden],
+        [[r["goal_viewpoints"]] for r in golden],
     )
     for b, (rec, (actions, viewpoints)) in enumerate(zip(golden, rolled)):
         assert actions == rec["actions"], f"episode {b}"
@@ -50,13 +53,17 @@ def test_golden_shortest_paths_and_distances(golden, graphs):
         assert g.shortest_path(rec["start_viewpoint"], nearest) == rec["shortest_path"]
         assert min(dists) == pytest.approx(rec["shortest_distance"], abs=1e-4)
         # The visited viewpoints are exactly the shortest path.
-        visited = [rec["start_viewpoint"]] + [v for i, v in enumerate(rec["viewpoints"]) if v != ([rec["start_viewpoint"]] + rec["viewpoints"])[i]]
+        visited = [rec["start_viewpoint"]] + [
+            v for i, v in enumerate(rec["viewpoints"]) if v != ([rec["start_viewpoint"]] + rec["viewpoints"])[i]
+        ]
         assert visited == rec["shortest_path"]
 
 
 def test_single_trajectory_equals_batch(golden, graphs):
     for rec in golden[::40]:
-        actions, viewpoints = teacher_trajectory(graphs[rec["scan"]], rec["start_viewpoint"], rec["start_heading"], rec["goal_viewpoints"])
+        actions, viewpoints = teacher_trajectory(
+            graphs[rec["scan"]], rec["start_viewpoint"], rec["start_heading"], rec["goal_viewpoints"]
+        )
         assert actions == rec["actions"] and viewpoints == rec["viewpoints"]
 
 
@@ -99,7 +106,9 @@ def test_ordered_goal_sets_stop_once_per_set(golden, graphs):
 def test_action_cap_returns_partial_rollouts(golden, graphs):
     rec = golden[0]
     with pytest.warns(UserWarning, match="cap"):
-        actions, viewpoints = teacher_trajectory(graphs[rec["scan"]], rec["start_viewpoint"], rec["start_heading"], rec["goal_viewpoints"], max_actions=3)
+        actions, viewpoints = teacher_trajectory(
+            graphs[rec["scan"]], rec["start_viewpoint"], rec["start_heading"], rec["goal_viewpoints"], max_actions=3
+        )
     assert actions == rec["actions"][:3] and viewpoints == rec["viewpoints"][:3]
 
 
@@ -108,7 +117,9 @@ def test_rollout_already_at_goal_is_one_stop(golden, graphs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert teacher_trajectory(graphs[rec["scan"]], rec["start_viewpoint"], 0.0, [rec["start_viewpoint"]]) == (
-            [[0, 0, 0]], [rec["start_viewpoint"]])
+            [[0, 0, 0]],
+            [rec["start_viewpoint"]],
+        )
 
 
 @pytest.fixture()
@@ -121,7 +132,10 @@ def line_sim():
 def test_teacher_rules(line_sim):
     sim = line_sim
     sim.new_episodes(
-        ["toy"] * 7, ["p0", "p0", "p0", "p0", "p2", "p0", "p0"], [0, math.pi, math.pi / 2, 0, 0, 0, math.pi / 2], [0, 0, 0, -0.5, 0, 0, 0.5]
+        ["toy"] * 7,
+        ["p0", "p0", "p0", "p0", "p2", "p0", "p0"],
+        [0, math.pi, math.pi / 2, 0, 0, 0, math.pi / 2],
+        [0, 0, 0, -0.5, 0, 0, 0.5],
     )
     goals = np.array([[2, -1], [2, -1], [1, -1], [2, -1], [2, -1], [3, 2], [2, -1]])
     acts = next_actions(sim, goals)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
+from test_report_support import rooms_of, write_data_root, write_run
 
 from cli import vnla
-from test_report_support import rooms_of, write_data_root, write_run
 from vnla_tools.errors import DataError
 from vnla_tools.metrics import summarize_seeds
 from vnla_tools.report.build import build_report
@@ -31,11 +31,33 @@ def built(tmp_path_factory):
     (data / "com" / "tiny.labels.txt").write_text("".join(f"{x}\n" for x in labels))
     runs = base / "runs"
     write_run(runs, "baseline", graph, rooms, "asknav", data, n=8, skill=0.6)
-    write_run(runs, "with_com", graph, rooms, "asknav", data, n=8, skill=0.7,
-              config_extra={"com": {"path": "com/tiny"}, "label": "With COM"}, com_file=data / "com" / "tiny.pt")
-    write_run(runs, "with_ro", graph, rooms, "asknav", data, n=3, seeds=(1,), config_extra={"com": "ro"},
-              com_file=data / "com" / "ro_pmi.pt")
-    (runs / "with_com" / "metrics.csv").write_text("iteration,val_seen_success,val_unseen_success\n10,0.1,0.05\n20,0.2,0.1\n")
+    write_run(
+        runs,
+        "with_com",
+        graph,
+        rooms,
+        "asknav",
+        data,
+        n=8,
+        skill=0.7,
+        config_extra={"com": {"path": "com/tiny"}, "label": "With COM"},
+        com_file=data / "com" / "tiny.pt",
+    )
+    write_run(
+        runs,
+        "with_ro",
+        graph,
+        rooms,
+        "asknav",
+        data,
+        n=3,
+        seeds=(1,),
+        config_extra={"com": "ro"},
+        com_file=data / "com" / "ro_pmi.pt",
+    )
+    (runs / "with_com" / "metrics.csv").write_text(
+        "iteration,val_seen_success,val_unseen_success\n10,0.1,0.05\n20,0.2,0.1\n"
+    )
     write_run(runs, "explicit", graph, rooms, "explicit", data, n=8)
     write_run(runs, "implicit", graph, rooms, "implicit", data, n=8)
     out = base / "reports"
@@ -104,9 +126,16 @@ def test_mp_tables_have_metric_rows_and_split_columns(built) -> None:
     assert explicit[2] == "| Metric | Test Seen | Test Unseen |"
     names = [line.split("|")[1].strip() for line in explicit[4:]]
     assert names[:10] == [
-        "Task Success Rate (%)", "First Success Rate (%)", "Second Success Rate (%)",
-        "First-succeed-second-fail Rate (%)", "First-fail-second-succeed Rate (%)", "Both-fail Rate (%)",
-        "First Room Success Rate (%)", "Second Room Success Rate (%)", "Length (m)", "Steps",
+        "Task Success Rate (%)",
+        "First Success Rate (%)",
+        "Second Success Rate (%)",
+        "First-succeed-second-fail Rate (%)",
+        "First-fail-second-succeed Rate (%)",
+        "Both-fail Rate (%)",
+        "First Room Success Rate (%)",
+        "Second Room Success Rate (%)",
+        "Length (m)",
+        "Steps",
     ]
     implicit = (out / "tables" / "mp_implicit_test.md").read_text()
     assert "| Wrong-order Success Rate (%) |" in implicit and "| Successful Step Savings |" in implicit
@@ -161,8 +190,22 @@ def test_bad_episode_file_is_a_data_error(tmp_path) -> None:
 
 def test_cli_report(built, tmp_path) -> None:
     _, runs, _, _ = built
-    result = CliRunner().invoke(vnla, ["report", "--runs", str(runs / "implicit"), "--out", str(tmp_path / "r"),
-                                       "--maps", "0", "--radius", "3.0", "--comparison", "<"])
+    result = CliRunner().invoke(
+        vnla,
+        [
+            "report",
+            "--runs",
+            str(runs / "implicit"),
+            "--out",
+            str(tmp_path / "r"),
+            "--maps",
+            "0",
+            "--radius",
+            "3.0",
+            "--comparison",
+            "<",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "1 run(s), 1 table(s)" in result.output
     saved = json.loads((tmp_path / "r" / "metrics" / "implicit" / "test_seen.json").read_text())
@@ -185,8 +228,8 @@ def test_mixed_runs_folder_sorted_and_unique(tmp_path) -> None:
 def test_policies_of_one_run_become_separate_rows(tmp_path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
-
     from test_report_support import random_rows
+
     from vnla_tools.episodes import EPISODE_SCHEMA
 
     data = tmp_path / "data"
@@ -212,8 +255,8 @@ def test_policies_of_one_run_become_separate_rows(tmp_path) -> None:
 def test_run_evaluated_on_two_task_families_gives_two_tables(tmp_path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
-
     from test_report_support import random_rows
+
     from vnla_tools.episodes import EPISODE_SCHEMA
 
     data = tmp_path / "data"
@@ -242,8 +285,11 @@ def test_cells_option_prints_mean_or_sem(built, tmp_path) -> None:
     for cells, text in (("sem", f"{mean} ± {100 * expected['sem195']['success_rate']:.2f}"), ("mean", mean)):
         out = tmp_path / cells
         build_report([runs / "baseline"], out, maps_per_outcome=0, cells=cells)
-        row = next(line for line in (out / "tables" / "asknav_test.md").read_text().splitlines()
-                   if line.startswith("| baseline"))
+        row = next(
+            line
+            for line in (out / "tables" / "asknav_test.md").read_text().splitlines()
+            if line.startswith("| baseline")
+        )
         assert row.split("|")[2].strip() == text
         words = {"sem": "reads mean ± 1.95·SEM over seeds", "mean": "reads the mean over seeds"}[cells]
         assert words in (out / "index.md").read_text()
@@ -256,14 +302,17 @@ def test_dataset_statistics_tables_from_stats_files(tmp_path) -> None:
     (root / "asknav").mkdir(parents=True)
     (root / "asknav" / "asknav_stats.csv").write_text(
         "split,houses,tasks,requested,trajectories,mean_goals,mean_trajectory_length\n"
-        "train,3,120,120,130,1.0800,15.6000\nval_seen,3,0,0,0,,\ntest_seen,3,12,12,12,1.0000,14.2500\n")
+        "train,3,120,120,130,1.0800,15.6000\nval_seen,3,0,0,0,,\ntest_seen,3,12,12,12,1.0000,14.2500\n"
+    )
     (root / "mp" / "explicit").mkdir(parents=True)
     (root / "mp" / "explicit" / "stats.csv").write_text(
         "type,unit,split,data_points,mean_trajectory_length,trajectories\n"
-        "explicit,seen,test_seen,40,33.1000,44\nexplicit,train,train,400,32.7400,420\n")
+        "explicit,seen,test_seen,40,33.1000,44\nexplicit,train,train,400,32.7400,420\n"
+    )
     (root / "mp" / "noroom").mkdir(parents=True)
     (root / "mp" / "noroom" / "stats.csv").write_text(
-        "type,unit,split,data_points,mean_trajectory_length\nnoroom,seen,test_seen,30,34.4600\n")
+        "type,unit,split,data_points,mean_trajectory_length\nnoroom,seen,test_seen,30,34.4600\n"
+    )
     out = tmp_path / "report"
     result = build_report(None, out, dataset_stats=root)
     assert result.tables == ["dataset_stats", "dataset_stats_noroom"] and result.runs == []
@@ -272,10 +321,16 @@ def test_dataset_statistics_tables_from_stats_files(tmp_path) -> None:
     assert "Val Seen" not in md  # an empty split is left out
     lines = md.splitlines()
     assert lines.index("| Explicit multi-priority | Train | 400 | 32.74 |") < lines.index(
-        "| Explicit multi-priority | Test Seen | 40 | 33.10 |")
+        "| Explicit multi-priority | Test Seen | 40 | 33.10 |"
+    )
     assert "Implicit" not in md  # no implicit stats.csv: no block
-    assert "| NoRoom explicit multi-priority | Test Seen | 30 | 34.46 |" in (out / "tables" / "dataset_stats_noroom.md").read_text()
-    (root / "mp" / "noroom" / "stats.csv").write_text("type,split,data_points,mean_trajectory_length\nnoroom,test_seen,many,3\n")
+    assert (
+        "| NoRoom explicit multi-priority | Test Seen | 30 | 34.46 |"
+        in (out / "tables" / "dataset_stats_noroom.md").read_text()
+    )
+    (root / "mp" / "noroom" / "stats.csv").write_text(
+        "type,split,data_points,mean_trajectory_length\nnoroom,test_seen,many,3\n"
+    )
     with pytest.raises(DataError, match=r"stats.csv:2.*data_points"):
         build_report(None, tmp_path / "bad", dataset_stats=root)
     with pytest.raises(DataError, match="no gen-tasks"):

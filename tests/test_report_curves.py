@@ -70,8 +70,11 @@ def test_curve_axes_carry_units_and_start_at_zero(tmp_path: Path, monkeypatch) -
     original = Figure.savefig
 
     def capture(self, *args, **kwargs):
-        seen["axes"] = [(ax.get_title(), ax.get_ylabel(), ax.get_xlim(), [tuple(l.get_ydata()) for l in ax.lines])
-                        for ax in self.axes if ax.get_visible()]
+        seen["axes"] = [
+            (ax.get_title(), ax.get_ylabel(), ax.get_xlim(), [tuple(l.get_ydata()) for l in ax.lines])
+            for ax in self.axes
+            if ax.get_visible()
+        ]
         seen["title"] = self._suptitle.get_text()
         return original(self, *args, **kwargs)
 
@@ -86,4 +89,3 @@ def test_curve_axes_carry_units_and_start_at_zero(tmp_path: Path, monkeypatch) -
     assert panels["navigation error"][0] == "navigation error (m)"
     assert all(xlim[0] == 0 and xlim[1] > 2 for _, xlim, _ in panels.values())
     assert "a single validation" in seen["title"]
-

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-
 from test_metrics_support import episode, ordered_reference
+
 from vnla_tools.episodes import EPISODE_SCHEMA
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 
@@ -42,8 +42,16 @@ def write_data_root(root: Path) -> NavGraph:
     items = []
     for k in range(n):
         pose = [1.0, 0, 0, pts[k, 0], 0, 1.0, 0, pts[k, 1], 0, 0, 1.0, pts[k, 2], 0, 0, 0, 1.0]
-        items.append({"image_id": f"vp{k:02d}", "pose": pose, "included": True, "height": 1.5,
-                      "unobstructed": adjacency[k].tolist(), "visible": adjacency[k].tolist()})
+        items.append(
+            {
+                "image_id": f"vp{k:02d}",
+                "pose": pose,
+                "included": True,
+                "height": 1.5,
+                "unobstructed": adjacency[k].tolist(),
+                "visible": adjacency[k].tolist(),
+            }
+        )
     conn = root / "connectivity"
     conn.mkdir(parents=True)
     (conn / f"{SCAN}_connectivity.json").write_text(json.dumps(items))
@@ -91,14 +99,37 @@ def random_rows(graph: NavGraph, rooms: dict[str, str], task_type: str, split: s
         extra = {}
         if task_type == "implicit":
             extra = {"short_path_length": len(ref) + 1, "long_path_length": len(ref) + 7}
-        rows.append(episode(graph, traj, goals, task_id=f"{split}-{k}", task_type=task_type, seed=seed,
-                            split=split, rooms=rooms, asks=asks, reference_path=ref, **extra))
+        rows.append(
+            episode(
+                graph,
+                traj,
+                goals,
+                task_id=f"{split}-{k}",
+                task_type=task_type,
+                seed=seed,
+                split=split,
+                rooms=rooms,
+                asks=asks,
+                reference_path=ref,
+                **extra,
+            )
+        )
     return rows
 
 
-def write_run(runs: Path, name: str, graph: NavGraph, rooms: dict[str, str], task_type: str, data_root: Path,
-              seeds=(1, 2), n: int = 12, skill: float = 0.8, config_extra: dict | None = None,
-              com_file: Path | None = None) -> Path:
+def write_run(
+    runs: Path,
+    name: str,
+    graph: NavGraph,
+    rooms: dict[str, str],
+    task_type: str,
+    data_root: Path,
+    seeds=(1, 2),
+    n: int = 12,
+    skill: float = 0.8,
+    config_extra: dict | None = None,
+    com_file: Path | None = None,
+) -> Path:
     """A run folder as ``vnla train`` + ``vnla evaluate`` leave it; ``com_file``: the COM matrix its manifest names."""
     run = runs / name
     run.mkdir(parents=True)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from mp_helpers import item, line_graph, write_connectivity
 
 from cli import vnla
-from mp_helpers import item, line_graph, write_connectivity
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.tasks import read_tasks
@@ -50,8 +50,12 @@ def test_default_types_write_every_file_and_pass_validation(world):
     run(["gen-mp", "--data", str(world), "--type", "noroom", *SMALL])
     run(["gen-mp", "--data", str(world), "--type", "explicit", "--subtasks", "3", *SMALL])
     mp = world / "mp"
-    for folder, prefix, splits in [("explicit", "asknav", TASK_SPLITS), ("implicit", "asknav", TASK_SPLITS),
-                                   ("noroom", "noroom", ("test_seen", "test_unseen")), ("explicit_3", "asknav", TASK_SPLITS)]:
+    for folder, prefix, splits in [
+        ("explicit", "asknav", TASK_SPLITS),
+        ("implicit", "asknav", TASK_SPLITS),
+        ("noroom", "noroom", ("test_seen", "test_unseen")),
+        ("explicit_3", "asknav", TASK_SPLITS),
+    ]:
         names = {p.name for p in (mp / folder).iterdir()}
         assert names == {f"{prefix}_{s}.json" for s in splits} | {"stats.csv", "manifest.json"}
     for folder in ("explicit", "implicit", "noroom"):
@@ -62,7 +66,9 @@ def test_default_types_write_every_file_and_pass_validation(world):
     implicit_train = read_tasks(mp / "implicit" / "asknav_train.json")
     assert implicit_train and all("short_path_length" in t for t in implicit_train)
     noroom = read_tasks(mp / "noroom" / "noroom_test_seen.json")
-    assert noroom and all(t["instruction"].startswith("first find ") and " . then find " in t["instruction"] for t in noroom)
+    assert noroom and all(
+        t["instruction"].startswith("first find ") and " . then find " in t["instruction"] for t in noroom
+    )
     assert all("first_end_region_name" in t for t in noroom)
     explicit = json.loads((mp / "explicit" / "asknav_val_seen.json").read_text())
     assert len(explicit) <= 20 and all(" then find " in t["instruction"] for t in explicit)
@@ -90,7 +96,9 @@ def test_implicit_seen_options_and_splits(world):
     root = DataRoot(world)
     pooled = generate_mp(root, MpOptions(cap=60, eval_size=20, splits=("val_seen", "train")), progress=False)
     assert set(pooled.counts) == {"val_seen", "train"} and pooled.counts["val_seen"] == 20
-    per = generate_mp(root, MpOptions(cap=60, eval_size=20, implicit_seen="per-split", splits=("val_seen",)), progress=False)
+    per = generate_mp(
+        root, MpOptions(cap=60, eval_size=20, implicit_seen="per-split", splits=("val_seen",)), progress=False
+    )
     assert per.counts["val_seen"] <= 20 and {r["unit"] for r in per.stats if "unit" in r} == {"val_seen"}
 
 
@@ -102,7 +110,10 @@ def test_validate_reports_each_tampered_task(world, tmp_path):
     tasks = json.loads(path.read_text())
     tasks[0]["trajectories"][0] = tasks[0]["trajectories"][0][:-3] + [[0, 0, 0]]
     tasks[1]["short_path_length"] += 1
-    tasks[2]["first_goal_viewpoints"], tasks[2]["second_goal_viewpoints"] = tasks[2]["second_goal_viewpoints"], tasks[2]["first_goal_viewpoints"]
+    tasks[2]["first_goal_viewpoints"], tasks[2]["second_goal_viewpoints"] = (
+        tasks[2]["second_goal_viewpoints"],
+        tasks[2]["first_goal_viewpoints"],
+    )
     path.write_text(json.dumps(tasks))
     problems = [p for p in check_mp_tasks(DataRoot(copy)) if p.path.endswith("asknav_val_seen.json")]
     located = {p.location for p in problems}

@@ -13,8 +13,8 @@ from collections import Counter
 import networkx as nx
 import numpy as np
 import pytest
-
 from mp_helpers import EAST, item, line_graph, nx_graph, teacher_length
+
 from vnla_tools.nav.teacher import teacher_trajectory_ordered
 from vnla_tools.tasks import mp_implicit
 from vnla_tools.tasks.mp_common import (
@@ -29,21 +29,53 @@ from vnla_tools.tasks.mp_common import (
     group_houses,
     window_for,
 )
-from vnla_tools.tasks.mp_explicit import ExplicitParams, _decode_tuples, candidate_chunks, explicit_house, explicit_tasks
+from vnla_tools.tasks.mp_explicit import (
+    ExplicitParams,
+    _decode_tuples,
+    candidate_chunks,
+    explicit_house,
+    explicit_tasks,
+)
 from vnla_tools.tasks.mp_implicit import ImplicitParams, _draw, _Walk, implicit_house, implicit_tasks
 from vnla_tools.tasks.mp_legs import HouseLegs, hop_counts, start_states
 
 SPEC_KEYS = {
-    "scan", "instruction", "start_viewpoint", "initial_heading", "start_region", "start_region_name",
-    "first_goal_viewpoints", "second_goal_viewpoints", "first_end_regions", "first_end_region_name",
-    "second_end_region", "second_end_region_name", "first_object_name", "second_object_name",
-    "first_object_indices", "second_object_indices", "paths", "trajectories", "source_path_ids",
+    "scan",
+    "instruction",
+    "start_viewpoint",
+    "initial_heading",
+    "start_region",
+    "start_region_name",
+    "first_goal_viewpoints",
+    "second_goal_viewpoints",
+    "first_end_regions",
+    "first_end_region_name",
+    "second_end_region",
+    "second_end_region_name",
+    "first_object_name",
+    "second_object_name",
+    "first_object_indices",
+    "second_object_indices",
+    "paths",
+    "trajectories",
+    "source_path_ids",
 }
 
 
 def explicit_house_fixture():
     g = line_graph(40)
-    specs = [(0, [5]), (3, [6]), (0, [1]), (8, [12]), (2, [7]), (20, [39]), (0, [38]), (1, [2]), (10, [14, 16]), (9, [15])]
+    specs = [
+        (0, [5]),
+        (3, [6]),
+        (0, [1]),
+        (8, [12]),
+        (2, [7]),
+        (20, [39]),
+        (0, [38]),
+        (1, [2]),
+        (10, [14, 16]),
+        (9, [15]),
+    ]
     items = [item(g, 100 + k, s, goals) for k, (s, goals) in enumerate(specs)]
     return g, group_houses(items, {g.scan: g}, "tiny.json")[0]
 
@@ -160,8 +192,18 @@ def implicit_fixture():
     region = lambda v: v // 10  # noqa: E731
     starts = [(4, EAST), (5, 0.0), (12, EAST), (25, -EAST)]
     goals = [6, 2, 8, 15, 11, 25, 28, 3]
-    items = [item(g, 200 + k, s, [goals[k % len(goals)]], heading=h, region=region(s), end_region=region(goals[k % len(goals)]))
-             for k, (s, h) in enumerate(starts)]
+    items = [
+        item(
+            g,
+            200 + k,
+            s,
+            [goals[k % len(goals)]],
+            heading=h,
+            region=region(s),
+            end_region=region(goals[k % len(goals)]),
+        )
+        for k, (s, h) in enumerate(starts)
+    ]
     items += [item(g, 300 + k, 0, [v], region=0, end_region=region(v)) for k, v in enumerate(goals)]
     return g, group_houses(items, {g.scan: g}, "imp.json")[0]
 
@@ -175,14 +217,22 @@ def test_implicit_checks_match_brute_force():
     window = window_for("implicit", 2, None, None)
     assert (window.lo, window.hi, window.offset) == (10, 50, 0)
     n = len(house.items)
-    triples = [(s, a, b) for s in range(4) for a in range(n) for b in range(n) if house.items[a].goals != house.items[b].goals]
+    triples = [
+        (s, a, b) for s in range(4) for a in range(n) for b in range(n) if house.items[a].goals != house.items[b].goals
+    ]
     starts = np.array([house.items[s].start for s, _, _ in triples])
     headings = np.array([house.items[s].heading for s, _, _ in triples])
-    code, short, long = mp_implicit.evaluate(ctx, starts, headings, np.array([t[1] for t in triples]), np.array([t[2] for t in triples]), window)
+    code, short, long = mp_implicit.evaluate(
+        ctx, starts, headings, np.array([t[1] for t in triples]), np.array([t[2] for t in triples]), window
+    )
     goal = lambda k: g.ids[house.items[k].goals[0]]  # noqa: E731
-    ref = teacher_trajectories_batch({g.scan: g}, [g.scan] * (2 * len(triples)), [g.ids[v] for v in starts] * 2,
-                                     np.concatenate([headings, headings]),
-                                     [[[goal(a)], [goal(b)]] for _, a, b in triples] + [[[goal(b)], [goal(a)]] for _, a, b in triples])
+    ref = teacher_trajectories_batch(
+        {g.scan: g},
+        [g.scan] * (2 * len(triples)),
+        [g.ids[v] for v in starts] * 2,
+        np.concatenate([headings, headings]),
+        [[[goal(a)], [goal(b)]] for _, a, b in triples] + [[[goal(b)], [goal(a)]] for _, a, b in triples],
+    )
     seen = Counter()
     for j, (s, a, b) in enumerate(triples):
         st, near, far = house.items[s], house.items[a].goals[0], house.items[b].goals[0]
@@ -244,9 +294,13 @@ def test_implicit_house_tasks_obey_every_rule_and_are_deterministic():
     tasks = implicit_tasks(house, first.records)
     instructions = {it.instruction for it in house.items}
     for task in tasks:
-        start, near, far = (g.index[task[k]] if k == "start_viewpoint" else g.index[task[k][0]]
-                            for k in ("start_viewpoint", "first_goal_viewpoints", "second_goal_viewpoints"))
-        assert task["first_end_regions"] == [task["start_region"]] and task["second_end_region"] != [task["start_region"]]
+        start, near, far = (
+            g.index[task[k]] if k == "start_viewpoint" else g.index[task[k][0]]
+            for k in ("start_viewpoint", "first_goal_viewpoints", "second_goal_viewpoints")
+        )
+        assert task["first_end_regions"] == [task["start_region"]] and task["second_end_region"] != [
+            task["start_region"]
+        ]
         assert near not in g.shortest_path(g.ids[start], g.ids[far]) and near != start
         assert task["short_path_length"] == len(task["trajectories"][0]) < task["long_path_length"]
         a, b = task["instruction"].split(" . ")[0] + " .", task["instruction"].split(" . ")[1]
@@ -281,7 +335,9 @@ def test_leg_tables_equal_the_batched_teacher_on_real_graphs(real_root):
         s = rng.choice(nodes, m)
         h = rng.uniform(-7, 7, m)
         g1, g2 = rng.choice(legs.goals, m), rng.choice(legs.goals, m)
-        ref = teacher_trajectories_batch({scan: g}, [scan] * m, [g.ids[x] for x in s], h, [[[g.ids[a]], [g.ids[b]]] for a, b in zip(g1, g2)])
+        ref = teacher_trajectories_batch(
+            {scan: g}, [scan] * m, [g.ids[x] for x in s], h, [[[g.ids[a]], [g.ids[b]]] for a, b in zip(g1, g2)]
+        )
         st = start_states(g, s, h)
         for k in range(m):
             sl1, sl2 = legs.slots([g1[k]]), legs.slots([g2[k]])

@@ -24,8 +24,8 @@ from vnla_tools.nav.teacher import teacher_trajectory
 from vnla_tools.tasks.goals import house_layout, house_targets
 from vnla_tools.tasks.original import (
     SPLIT_ROLE,
-    kind_files,
     generate_original_tasks,
+    kind_files,
     parse_sizes,
     path_edges,
     teacher_rollouts,
@@ -37,6 +37,7 @@ from vnla_tools.world.make import make_world
 
 def _scans(root: DataRoot) -> dict[str, list[str]]:
     return {role: root.split_scans(role) for role in ("train", "val", "test")}
+
 
 SCANS = {
     "train": ["GdvgFV5R1Z5", "Pm6F8kyY3z2", "HxpKQynjfin", "17DRP5sb8fy"],
@@ -65,15 +66,33 @@ def _build_house(scan: str, graph, rng: np.random.Generator) -> House:
         name=scan,
         levels=pd.DataFrame({"num_regions": [0], "label": [""], **{k: [v] for k, v in zeros.items()}}),
         regions=pd.DataFrame({"level": 0, "label": rng.choice(LETTERS, size=n_regions), **zeros, "height": 2.5}),
-        panoramas=pd.DataFrame({"name": graph.ids, "region": region, "px": graph.positions[:, 0],
-                                "py": graph.positions[:, 1], "pz": graph.positions[:, 2]}),
-        categories=pd.DataFrame({"category_mapping_index": cats["category_mapping_index"].to_numpy(),
-                                 "category_mapping_name": cats["category_mapping_name"].to_numpy(),
-                                 "mpcat40_index": cats["mpcat40_index"].to_numpy(),
-                                 "mpcat40_name": cats["mpcat40_name"].to_numpy()}),
-        objects=pd.DataFrame({"region": obj_region, "category": rng.integers(0, len(LABELS), size=len(at)),
-                              "cx": centres[:, 0], "cy": centres[:, 1], "cz": centres[:, 2],
-                              **dict.fromkeys(["a0x", "a0y", "a0z", "a1x", "a1y", "a1z", "rx", "ry", "rz"], 0.0)}),
+        panoramas=pd.DataFrame(
+            {
+                "name": graph.ids,
+                "region": region,
+                "px": graph.positions[:, 0],
+                "py": graph.positions[:, 1],
+                "pz": graph.positions[:, 2],
+            }
+        ),
+        categories=pd.DataFrame(
+            {
+                "category_mapping_index": cats["category_mapping_index"].to_numpy(),
+                "category_mapping_name": cats["category_mapping_name"].to_numpy(),
+                "mpcat40_index": cats["mpcat40_index"].to_numpy(),
+                "mpcat40_name": cats["mpcat40_name"].to_numpy(),
+            }
+        ),
+        objects=pd.DataFrame(
+            {
+                "region": obj_region,
+                "category": rng.integers(0, len(LABELS), size=len(at)),
+                "cx": centres[:, 0],
+                "cy": centres[:, 1],
+                "cz": centres[:, 2],
+                **dict.fromkeys(["a0x", "a0y", "a0z", "a1x", "a1y", "a1z", "rx", "ry", "rz"], 0.0),
+            }
+        ),
     )
 
 
@@ -114,8 +133,9 @@ def generated(source, real_root, tmp_path_factory):
 @pytest.fixture(scope="session")
 def tasks(generated):
     root = generated[0]
-    return {(kind, split): read_tasks(root.task_file(kind, split)) for kind in ("asknav", "noroom")
-            for split in TASK_SPLITS}
+    return {
+        (kind, split): read_tasks(root.task_file(kind, split)) for kind in ("asknav", "noroom") for split in TASK_SPLITS
+    }
 
 
 @pytest.fixture(scope="session")
@@ -134,8 +154,21 @@ def layouts(houses, graphs):
 
 
 def test_every_file_validates_and_has_every_key(tasks, graphs):
-    keys = {"scan", "path_id", "paths", "distances", "heading", "instructions", "object_name", "object_indices",
-            "end_regions", "end_region_name", "start_region", "start_region_name", "trajectories"}
+    keys = {
+        "scan",
+        "path_id",
+        "paths",
+        "distances",
+        "heading",
+        "instructions",
+        "object_name",
+        "object_indices",
+        "end_regions",
+        "end_region_name",
+        "start_region",
+        "start_region_name",
+        "trajectories",
+    }
     for (kind, split), items in tasks.items():
         assert items, (kind, split)
         check_tasks(items, graphs, kind="original")
@@ -324,8 +357,13 @@ def test_a_failing_house_leaves_no_files(generated, tmp_path):
 
 
 def test_sizes_options():
-    assert vnla_tasks_per_house(1.0) == {"train": 1693, "val_seen": 87, "val_unseen": 500, "test_seen": 88,
-                                         "test_unseen": 313}
+    assert vnla_tasks_per_house(1.0) == {
+        "train": 1693,
+        "val_seen": 87,
+        "val_unseen": 500,
+        "test_seen": 88,
+        "test_unseen": 313,
+    }
     sizes = parse_sizes("train=10, val_unseen=3", scale=1.0)
     assert sizes["train"] == 10 and sizes["val_unseen"] == 3 and sizes["test_seen"] == 88
     for bad in ("trian=3", "train=x", "train"):
@@ -341,11 +379,16 @@ def test_cli_gen_tasks(generated, tmp_path):
     root = tmp_path / "e"
     shutil.copytree(generated[0].path, root, ignore=shutil.ignore_patterns("asknav", "noroom"))
     sizes = ",".join(f"{k}={v}" for k, v in SIZES.items())
-    result = CliRunner().invoke(vnla, ["gen-tasks", "--data", str(root), "--seed", "3", "--kinds", "asknav",
-                                       "--workers", "1", "--sizes", sizes])
+    result = CliRunner().invoke(
+        vnla, ["gen-tasks", "--data", str(root), "--seed", "3", "--kinds", "asknav", "--workers", "1", "--sizes", sizes]
+    )
     assert result.exit_code == 0, result.output
-    assert "Mean trajectory length" in result.output and f"| test_unseen | 1 | {SIZES['test_unseen']} |" in result.output
-    assert (root / "asknav" / "asknav_train.json").read_bytes() == generated[0].task_file("asknav", "train").read_bytes()
+    assert (
+        "Mean trajectory length" in result.output and f"| test_unseen | 1 | {SIZES['test_unseen']} |" in result.output
+    )
+    assert (root / "asknav" / "asknav_train.json").read_bytes() == generated[0].task_file(
+        "asknav", "train"
+    ).read_bytes()
     assert not (root / "noroom").exists()
     result = CliRunner().invoke(vnla, ["gen-tasks", "--data", str(root), "--kinds", "roomless"])
     assert isinstance(result.exception, DataError)
@@ -363,8 +406,9 @@ def test_teacher_rollouts_equal_the_teacher(generated, graphs):
         for b in range(40):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                expected, _ = teacher_trajectory(graph, graph.ids[starts[b]], steps[b] * math.pi / 6,
-                                                 [graph.ids[goals[b]]], max_actions=cap)
+                expected, _ = teacher_trajectory(
+                    graph, graph.ids[starts[b]], steps[b] * math.pi / 6, [graph.ids[goals[b]]], max_actions=cap
+                )
             if lengths[b] > 0:
                 assert actions[b, : lengths[b]].tolist() == expected
             else:

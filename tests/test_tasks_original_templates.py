@@ -16,9 +16,28 @@ from vnla_tools.tasks.templates import (
 )
 
 PLURAL_LABELS = {
-    "blinds", "books", "bottles", "boxes", "bushes", "candles", "clothes", "clothes hangers", "curtains",
-    "drawers", "drums", "flowers", "hangers", "kitchen utensils", "pews", "pillows", "plants", "shelves",
-    "shoes", "towels", "trees", "weights",
+    "blinds",
+    "books",
+    "bottles",
+    "boxes",
+    "bushes",
+    "candles",
+    "clothes",
+    "clothes hangers",
+    "curtains",
+    "drawers",
+    "drums",
+    "flowers",
+    "hangers",
+    "kitchen utensils",
+    "pews",
+    "pillows",
+    "plants",
+    "shelves",
+    "shoes",
+    "towels",
+    "trees",
+    "weights",
 }
 
 
@@ -61,7 +80,9 @@ def test_every_accepted_label_gets_an_by_leading_vowel():
 def test_examples_from_the_data():
     assert asknav_instruction("armchair", "l", 1) == "find an armchair in the living room ."
     assert asknav_instruction("painting", "d", 2) == "find a painting in one of the dining rooms ."
-    assert asknav_instruction("kitchen center island", "k", 3) == "find a kitchen center island in one of the kitchens ."
+    assert (
+        asknav_instruction("kitchen center island", "k", 3) == "find a kitchen center island in one of the kitchens ."
+    )
     assert noroom_instruction("armchair") == "find an armchair ."
     assert noroom_instruction("books") == "find books ."
 

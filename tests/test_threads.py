@@ -29,8 +29,9 @@ print("THREADS=" + json.dumps(current_threads()))
 def _threads_after(args: list[str], env_extra: dict[str, str] | None = None) -> dict[str, int]:
     env = {k: v for k, v in os.environ.items() if k not in POOL_ENV_VARS and k != "VNLA_THREADS"}
     env.update(env_extra or {})
-    done = subprocess.run([sys.executable, "-c", PROBE, *args], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     line = [x for x in done.stdout.splitlines() if x.startswith("THREADS=")][-1]
     return json.loads(line.removeprefix("THREADS="))
@@ -51,8 +52,21 @@ def tiny_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.parametrize("threads", [1, 2])
 def test_evaluate_leaves_no_pool_above_threads(tiny_root: Path, tmp_path: Path, threads: int) -> None:
     root = tiny_root
-    counts = _threads_after(["evaluate", "--data", str(root), "--policy", "random-walk", "--seeds", "1",
-                             "--out", str(tmp_path / "eval"), "--threads", str(threads)])
+    counts = _threads_after(
+        [
+            "evaluate",
+            "--data",
+            str(root),
+            "--policy",
+            "random-walk",
+            "--seeds",
+            "1",
+            "--out",
+            str(tmp_path / "eval"),
+            "--threads",
+            str(threads),
+        ]
+    )
     _assert_at_most(counts, threads)
     assert counts["torch"] == threads
 
@@ -63,8 +77,20 @@ def test_default_is_one_thread_everywhere(tmp_path: Path) -> None:
 
 
 def test_environment_overrides_default(tiny_root: Path, tmp_path: Path) -> None:
-    counts = _threads_after(["evaluate", "--data", str(tiny_root), "--policy", "random-walk", "--seeds", "1",
-                             "--out", str(tmp_path / "eval")], {"VNLA_THREADS": "2"})
+    counts = _threads_after(
+        [
+            "evaluate",
+            "--data",
+            str(tiny_root),
+            "--policy",
+            "random-walk",
+            "--seeds",
+            "1",
+            "--out",
+            str(tmp_path / "eval"),
+        ],
+        {"VNLA_THREADS": "2"},
+    )
     assert counts["torch"] == 2
     _assert_at_most(counts, 2)
 

@@ -30,21 +30,27 @@ def test_the_captured_iteration_replays_exactly(capture: Path, original_run: Pat
     assert report.lines()[-1].startswith("check-train: 25 steps, 20 rows, ") and report.lines()[-1].endswith("OK")
 
 
-def test_a_broken_oracle_fails_and_names_the_first_difference(capture: Path, original_run: Path, original_root, tmp_path: Path) -> None:
+def test_a_broken_oracle_fails_and_names_the_first_difference(
+    capture: Path, original_run: Path, original_root, tmp_path: Path
+) -> None:
     """The asking teacher's uncertainty threshold moved (the capture's asks at step 0 are 'uncertain')."""
     run = tmp_path / "run"
     shutil.copytree(original_run, run)
     config = json.loads((run / "config.json").read_text())
     config["uncertain_threshold"] = 0.9
     (run / "config.json").write_text(json.dumps(config))
-    result = CliRunner().invoke(vnla, ["check-train", str(capture), "--run", str(run), "--data", str(original_root.path)])
+    result = CliRunner().invoke(
+        vnla, ["check-train", str(capture), "--run", str(run), "--data", str(original_root.path)]
+    )
     assert result.exit_code == 1
     first = result.output.splitlines()[0]
     assert first == "oracles: step 0, row 9: teacher_ask: toolkit 0, original 1"
     assert "first: oracles: step 0, row 9: teacher_ask" in result.output.splitlines()[-1]
 
 
-def test_a_run_that_reencodes_only_changed_rows_is_refused(capture: Path, original_run: Path, original_root, tmp_path: Path) -> None:
+def test_a_run_that_reencodes_only_changed_rows_is_refused(
+    capture: Path, original_run: Path, original_root, tmp_path: Path
+) -> None:
     from vnla_tools.errors import DataError
 
     run = tmp_path / "run"

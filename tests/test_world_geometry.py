@@ -9,7 +9,7 @@ from scipy.sparse.csgraph import connected_components
 
 from vnla_tools.world.layout import MIN_ROOM_SIDE_M, make_layout, squarify
 from vnla_tools.world.priors import load_priors
-from vnla_tools.world.viewpoints import gabriel_graph, crosses_opening, place_viewpoints
+from vnla_tools.world.viewpoints import crosses_opening, gabriel_graph, place_viewpoints
 
 
 @settings(max_examples=40, deadline=None)

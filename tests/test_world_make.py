@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from world_helpers import small_world
 
 from cli import vnla
-from world_helpers import small_world
 from vnla_tools.errors import DataError
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.io.dataroot import DataRoot
@@ -31,8 +31,9 @@ def _files(root: Path) -> dict[str, bytes]:
 def test_make_world_twice_same_bytes_cli(tmp_path: Path) -> None:
     runner = CliRunner()
     for name in ("a", "b"):
-        result = runner.invoke(vnla, ["make-world", "--out", str(tmp_path / name), "--houses", "2", "--seed", "11",
-                                      "--feature-dim", "64"])
+        result = runner.invoke(
+            vnla, ["make-world", "--out", str(tmp_path / name), "--houses", "2", "--seed", "11", "--feature-dim", "64"]
+        )
         assert result.exit_code == 0, result.output
     a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
     assert a.keys() == b.keys() and a == b

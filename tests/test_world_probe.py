@@ -4,8 +4,8 @@ predict the room label and object presence of held-out (val/test house) views we
 from __future__ import annotations
 
 import numpy as np
-
 from world_helpers import small_world
+
 from vnla_tools.io.connectivity import load_graphs
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import open_feature_store

@@ -11,7 +11,9 @@ from vnla_tools.world.make import make_world
 _TMP = tempfile.TemporaryDirectory(prefix="vnla-world-tests-")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def small_world(houses: int = 6, seed: int = 3, feature_dim: int = 256) -> Path:
     """A generated data root (cached for the test session; treat it as read-only)."""
-    return make_world(Path(_TMP.name) / f"w{houses}_{seed}_{feature_dim}", houses=houses, seed=seed, feature_dim=feature_dim)
+    return make_world(
+        Path(_TMP.name) / f"w{houses}_{seed}_{feature_dim}", houses=houses, seed=seed, feature_dim=feature_dim
+    )

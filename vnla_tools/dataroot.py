@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot, default_cache_dir

@@ -36,7 +36,10 @@ EPISODE_SCHEMA = pa.schema(
         ("reference_dists", pa.list_(pa.list_(pa.float64()))),  # [t][k] d(p_t, reference_path[k]) for nDTW
         ("short_path_length", pa.int64()),  # implicit tasks: teacher actions start->near->far, else -1
         ("long_path_length", pa.int64()),  # implicit tasks: teacher actions start->far->near, else -1
-        ("subtask_completion", pa.list_(pa.int64())),  # [subtask] step completed in priority order within the run's success radius, -1 = not (agent.multipriority.ordered_completion)
+        (
+            "subtask_completion",
+            pa.list_(pa.int64()),
+        ),  # [subtask] step completed in priority order within the run's success radius, -1 = not (agent.multipriority.ordered_completion)
     ]
 )
 

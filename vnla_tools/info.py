@@ -16,6 +16,7 @@ from vnla_tools.io.house import read_house
 from vnla_tools.io.labels import object_index_by_category_mapping, region_letters, room_name
 from vnla_tools.io.tasks import detect_task_format, find_task_files, parse_task_json
 
+
 @dataclass
 class DataSummary:
     """The tables ``vnla info`` prints."""
@@ -39,13 +40,17 @@ def summarise(root: DataRoot, progress: bool = False) -> DataSummary:
     rows = []
     for split, members in split_members.items():
         present = [graphs[s] for s in members if s in graphs]
-        rows.append({
-            "split": split, "scans": len(members), "with graph": len(present),
-            "viewpoints": sum(g.num_viewpoints for g in present),
-            "included": sum(int(g.included.sum()) for g in present),
-            "graph nodes": sum(int(g.is_node.sum()) for g in present),
-            "edges": sum(len(g.edges) for g in present),
-        })
+        rows.append(
+            {
+                "split": split,
+                "scans": len(members),
+                "with graph": len(present),
+                "viewpoints": sum(g.num_viewpoints for g in present),
+                "included": sum(int(g.included.sum()) for g in present),
+                "graph nodes": sum(int(g.is_node.sum()) for g in present),
+                "edges": sum(len(g.edges) for g in present),
+            }
+        )
     scans = pd.DataFrame(rows)
 
     accepted = object_index_by_category_mapping()
@@ -62,18 +67,39 @@ def summarise(root: DataRoot, progress: bool = False) -> DataSummary:
         category = objects["category"].to_numpy()
         cm = house.categories["category_mapping_index"].to_numpy()
         n_accepted += sum(1 for c in category if c >= 0 and int(cm[c]) in accepted)
-    houses = pd.DataFrame([{"house files": n_houses, "regions": n_regions, "objects": n_objects,
-                            "objects of accepted labels": n_accepted}])
-    rooms = pd.DataFrame([{"letter": c, "room": room_name(c) or "(not a goal room)", "regions": letters[c]}
-                          for c in region_letters() if letters[c]], columns=["letter", "room", "regions"])
+    houses = pd.DataFrame(
+        [
+            {
+                "house files": n_houses,
+                "regions": n_regions,
+                "objects": n_objects,
+                "objects of accepted labels": n_accepted,
+            }
+        ]
+    )
+    rooms = pd.DataFrame(
+        [
+            {"letter": c, "room": room_name(c) or "(not a goal room)", "regions": letters[c]}
+            for c in region_letters()
+            if letters[c]
+        ],
+        columns=["letter", "room", "regions"],
+    )
 
     task_rows = []
-    for path in tqdm(find_task_files(root), desc="task files", unit="file", file=sys.stderr, disable=not progress,
-                     leave=False):
+    for path in tqdm(
+        find_task_files(root), desc="task files", unit="file", file=sys.stderr, disable=not progress, leave=False
+    ):
         items = parse_task_json(path)
         kind = detect_task_format(items) if items else "empty"
-        task_rows.append({"file": str(path.relative_to(root.path)), "format": kind, "items": len(items),
-                          "scans": len({i.get("scan") for i in items if isinstance(i, dict)})})
+        task_rows.append(
+            {
+                "file": str(path.relative_to(root.path)),
+                "format": kind,
+                "items": len(items),
+                "scans": len({i.get("scan") for i in items if isinstance(i, dict)}),
+            }
+        )
     tasks = pd.DataFrame(task_rows, columns=["file", "format", "items", "scans"])
 
     other_rows = []

@@ -13,8 +13,9 @@ and MultiON's ordered-target measures Progress and PPL. A mean over no items is 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -213,7 +214,9 @@ def _score_row(
     task_type = str(row["task_type"])
     if task_type not in TASK_TYPES:
         expected = ", ".join(TASK_TYPES)
-        raise DataError(f"{_where(row)}: unknown task_type '{task_type}' (expected one of {expected})", field="task_type")
+        raise DataError(
+            f"{_where(row)}: unknown task_type '{task_type}' (expected one of {expected})", field="task_type"
+        )
     traj = _strings(row["trajectory"], row, "trajectory")
     if not traj:
         raise DataError(f"{_where(row)}: empty trajectory", field="trajectory")

@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import multiprocessing
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 from vnla_tools.errors import DataError
-from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.threads import apply_inherited_policy
 
 if TYPE_CHECKING:
@@ -46,10 +47,30 @@ class DemoSize:
     lr: float | None = None  # None: the config's
 
 
-QUICK = DemoSize(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, train_iters=10, mp_train_iters=10,
-                 batch_size=16, eval_seeds=2, val_max_tasks=30, warm_start=True)
-FULL = DemoSize(houses=20, task_scale=0.1, mp_eval_size=100, mp_cap=400, train_iters=1200, mp_train_iters=900,
-                batch_size=32, eval_seeds=5, val_max_tasks=60, warm_start=True)
+QUICK = DemoSize(
+    houses=10,
+    task_scale=0.04,
+    mp_eval_size=40,
+    mp_cap=200,
+    train_iters=10,
+    mp_train_iters=10,
+    batch_size=16,
+    eval_seeds=2,
+    val_max_tasks=30,
+    warm_start=True,
+)
+FULL = DemoSize(
+    houses=20,
+    task_scale=0.1,
+    mp_eval_size=100,
+    mp_cap=400,
+    train_iters=1200,
+    mp_train_iters=900,
+    batch_size=32,
+    eval_seeds=5,
+    val_max_tasks=60,
+    warm_start=True,
+)
 FEATURE_DIM = 256  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
 MP_TYPES = ("explicit", "implicit", "noroom")
@@ -100,24 +121,50 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
     data, runs = out / "data", out / "runs"
     root = DataRoot(data)
     stages = [
-        Stage(f"make-world ({size.houses} houses)",
-              partial(make_world, data, houses=size.houses, seed=seed, feature_dim=FEATURE_DIM)),
-        Stage(f"gen-tasks (asknav, noroom; scale {size.task_scale})",
-              partial(generate_original_tasks, root, seed=seed, tasks_per_house=parse_sizes(None, size.task_scale),
-                      workers=1, progress=False)),
+        Stage(
+            f"make-world ({size.houses} houses)",
+            partial(make_world, data, houses=size.houses, seed=seed, feature_dim=FEATURE_DIM),
+        ),
+        Stage(
+            f"gen-tasks (asknav, noroom; scale {size.task_scale})",
+            partial(
+                generate_original_tasks,
+                root,
+                seed=seed,
+                tasks_per_house=parse_sizes(None, size.task_scale),
+                workers=1,
+                progress=False,
+            ),
+        ),
     ]
     stages += [Stage(f"build-com {v}", partial(build_com_files, root, variant=v)) for v in COM_VARIANTS]
-    stages += [Stage(f"gen-mp {t}", partial(generate_mp, root, MpOptions(task_type=t, seed=seed, cap=size.mp_cap,
-                                                                          eval_size=size.mp_eval_size), progress=False))
-               for t in MP_TYPES]
+    stages += [
+        Stage(
+            f"gen-mp {t}",
+            partial(
+                generate_mp,
+                root,
+                MpOptions(task_type=t, seed=seed, cap=size.mp_cap, eval_size=size.mp_eval_size),
+                progress=False,
+            ),
+        )
+        for t in MP_TYPES
+    ]
     seeds = DEFAULT_SEEDS[: size.eval_seeds]
 
     def config_of(config_name: str) -> AgentConfig:
         mp = config_name.startswith("cpu_mp_")
         iters = size.mp_train_iters if mp else size.train_iters
         every = max(1, iters // 3)  # three validations per run
-        overrides: dict[str, Any] = {"n_iters": iters, "batch_size": size.batch_size, "log_every": every, "save_every": every,
-                     "val_max_tasks": size.val_max_tasks, "seed": seed + 1, "lr": size.lr}
+        overrides: dict[str, Any] = {
+            "n_iters": iters,
+            "batch_size": size.batch_size,
+            "log_every": every,
+            "save_every": every,
+            "val_max_tasks": size.val_max_tasks,
+            "seed": seed + 1,
+            "lr": size.lr,
+        }
         if mp and size.warm_start:
             overrides["init_from"] = str((runs / "baseline").resolve())
         return load_config(config_name, overrides)
@@ -126,37 +173,81 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
         found = []
         run_dir = runs / name
         for split in EVAL_SPLITS:
-            found.append(Stage(f"evaluate {name} on {split} ({len(seeds)} seeds)",
-                               partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir,
-                                       progress=False)))
+            found.append(
+                Stage(
+                    f"evaluate {name} on {split} ({len(seeds)} seeds)",
+                    partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir, progress=False),
+                )
+            )
             if name == "baseline":  # the same model with asks off: what asking adds
-                found.append(Stage(f"evaluate baseline on {split}, asks off",
-                                   partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir,
-                                           ask_policy="none", out_dir=run_dir / "eval" / f"{split}_no_ask",
-                                           progress=False)))
+                found.append(
+                    Stage(
+                        f"evaluate baseline on {split}, asks off",
+                        partial(
+                            evaluate,
+                            root,
+                            config,
+                            split=split,
+                            seeds=seeds,
+                            run_dir=run_dir,
+                            ask_policy="none",
+                            out_dir=run_dir / "eval" / f"{split}_no_ask",
+                            progress=False,
+                        ),
+                    )
+                )
             if name == "explicit":  # Table 4.4.7: the explicit agent on NoRoom multi-priority tasks
                 tasks = root.mp_dir("noroom") / f"noroom_{split}.json"
-                found.append(Stage(f"evaluate explicit on NoRoom MP {split}",
-                                   partial(evaluate, root, config, split=split, seeds=seeds, run_dir=run_dir,
-                                           tasks_file=tasks, out_dir=run_dir / "eval" / f"noroom_mp_{split}",
-                                           progress=False)))
+                found.append(
+                    Stage(
+                        f"evaluate explicit on NoRoom MP {split}",
+                        partial(
+                            evaluate,
+                            root,
+                            config,
+                            split=split,
+                            seeds=seeds,
+                            run_dir=run_dir,
+                            tasks_file=tasks,
+                            out_dir=run_dir / "eval" / f"noroom_mp_{split}",
+                            progress=False,
+                        ),
+                    )
+                )
         return found
 
     for group, trained in enumerate((SINGLE_GOAL, MULTI_PRIORITY)):
         configs = {name: config_of(config_name) for name, config_name in trained}
         for name, config_name in trained:
             config = configs[name]
-            stages.append(Stage(f"train {name} ({config_name}, {config.training.n_iters} iterations, batch "
-                                f"{config.training.batch_size}{', from baseline' if config.training.init_from else ''})",
-                                partial(train, config, root, runs / name, progress=False), side_by_side=f"train{group}"))
+            stages.append(
+                Stage(
+                    f"train {name} ({config_name}, {config.training.n_iters} iterations, batch "
+                    f"{config.training.batch_size}{', from baseline' if config.training.init_from else ''})",
+                    partial(train, config, root, runs / name, progress=False),
+                    side_by_side=f"train{group}",
+                )
+            )
         for name, _ in trained:
             stages += evaluations(name, configs[name])
     reference_config = config_of("cpu_default")
     for policy in ("teacher", "random-walk"):
         for split in EVAL_SPLITS:
-            stages.append(Stage(f"evaluate {policy} on {split}",
-                                partial(evaluate, root, reference_config, split=split, seeds=seeds[:1], policy=policy,
-                                        out_dir=runs / policy / "eval" / split, progress=False)))
+            stages.append(
+                Stage(
+                    f"evaluate {policy} on {split}",
+                    partial(
+                        evaluate,
+                        root,
+                        reference_config,
+                        split=split,
+                        seeds=seeds[:1],
+                        policy=policy,
+                        out_dir=runs / policy / "eval" / split,
+                        progress=False,
+                    ),
+                )
+            )
     stages.append(Stage("report", partial(build_report, [runs], out / "reports", data=data)))
     return stages
 
@@ -178,8 +269,9 @@ def _timed(work: Callable[[], Any]) -> float:
     return time.perf_counter() - started
 
 
-def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0,
-             workers: int = 2) -> DemoResult:
+def run_demo(
+    out: str | Path, quick: bool = False, echo: Callable[[str], None] = print, seed: int = 0, workers: int = 2
+) -> DemoResult:
     """Run every stage into ``out`` (which must not already hold a demo's ``data/``).
 
     Side-by-side stages (the trainings) run in up to ``workers`` processes, each under this process's
@@ -207,8 +299,9 @@ def run_demo(out: str | Path, quick: bool = False, echo: Callable[[str], None] =
                 done(stage, _timed(stage.work))
             continue
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(batch)), mp_context=context,
-                                 initializer=apply_inherited_policy) as pool:
+        with ProcessPoolExecutor(
+            max_workers=min(workers, len(batch)), mp_context=context, initializer=apply_inherited_policy
+        ) as pool:
             futures = {pool.submit(_timed, stage.work): stage for stage in batch}
             for future in as_completed(futures):
                 done(futures[future], future.result())

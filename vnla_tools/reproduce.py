@@ -21,16 +21,17 @@ import io
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import data_specs
 from vnla_tools.errors import DataError
-from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.atomic import write_bytes, write_text
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.report.tables import MP_ROWS, ORIGINAL_COLUMNS, format_value, split_title
 
 if TYPE_CHECKING:
@@ -90,15 +91,25 @@ def experiments(path: Path = EXPERIMENTS_FILE) -> dict[str, Experiment]:
     for key, entry in tables.items():
         if entry.get("layout") not in LAYOUTS:
             raise DataError(f"unknown layout '{entry.get('layout')}'", path=path, field=f"{key}.layout")
-        rows = tuple(Row(r["label"], r.get("config"), r.get("quick_config"), r.get("dissertation", {}), r.get("eval_tasks"))
-                     for r in entry.get("rows", []))
+        rows = tuple(
+            Row(r["label"], r.get("config"), r.get("quick_config"), r.get("dissertation", {}), r.get("eval_tasks"))
+            for r in entry.get("rows", [])
+        )
         out[key] = Experiment(
-            id=key, title=entry["title"], layout=entry["layout"], rows=rows, columns=tuple(entry.get("columns", ())),
-            task_kind=entry.get("task_kind", "asknav"), task_type=entry.get("task_type"),
-            com=tuple((v, n) for v, n in entry.get("com", ())), mp=tuple(entry.get("mp", ())),
-            unavailable=entry.get("unavailable"), stats_table=entry.get("table"),
+            id=key,
+            title=entry["title"],
+            layout=entry["layout"],
+            rows=rows,
+            columns=tuple(entry.get("columns", ())),
+            task_kind=entry.get("task_kind", "asknav"),
+            task_type=entry.get("task_type"),
+            com=tuple((v, n) for v, n in entry.get("com", ())),
+            mp=tuple(entry.get("mp", ())),
+            unavailable=entry.get("unavailable"),
+            stats_table=entry.get("table"),
             stats_numbers=tuple((d, s, int(n), float(m)) for d, s, n, m in entry.get("dissertation", []))
-            if entry["layout"] == "stats" else (),
+            if entry["layout"] == "stats"
+            else (),
         )
     return out
 
@@ -127,8 +138,18 @@ class Preset:
     val_max_tasks: int | None = None
 
 
-QUICK = Preset(houses=10, task_scale=0.04, mp_eval_size=40, mp_cap=200, feature_dim=256, eval_seeds=2,
-               train_iters=20, mp_train_iters=10, batch_size=16, val_max_tasks=30)
+QUICK = Preset(
+    houses=10,
+    task_scale=0.04,
+    mp_eval_size=40,
+    mp_cap=200,
+    feature_dim=256,
+    eval_seeds=2,
+    train_iters=20,
+    mp_train_iters=10,
+    batch_size=16,
+    val_max_tasks=30,
+)
 FULL = Preset(houses=90, task_scale=1.0, mp_eval_size=5000, mp_cap=3000, feature_dim=2048, eval_seeds=5)
 
 
@@ -178,18 +199,41 @@ class _Chain:
         size, root = self.size, self.root
         stages: list[tuple[str, Callable[[], Any]]] = []
         if self.own_world and not (root.path / "connectivity").is_dir():
-            stages.append((f"make-world ({size.houses} houses, {size.feature_dim}-d features)",
-                           lambda: make_world(root.path, houses=size.houses, seed=self.seed, feature_dim=size.feature_dim)))
+            stages.append(
+                (
+                    f"make-world ({size.houses} houses, {size.feature_dim}-d features)",
+                    lambda: make_world(root.path, houses=size.houses, seed=self.seed, feature_dim=size.feature_dim),
+                )
+            )
         needs_tasks = self.exp.layout != "com_figure"
-        kinds = sorted(k for k in self.exp.task_kinds()
-                       if not all((root.path / k / f"{k}_{s}.json").is_file() for s in TASK_SPLITS)) if needs_tasks else []
+        kinds = (
+            sorted(
+                k
+                for k in self.exp.task_kinds()
+                if not all((root.path / k / f"{k}_{s}.json").is_file() for s in TASK_SPLITS)
+            )
+            if needs_tasks
+            else []
+        )
         if kinds:
-            stages.append((f"gen-tasks ({', '.join(kinds)}; scale {size.task_scale})",
-                           lambda: generate_original_tasks(root, seed=self.seed, kinds=kinds, progress=False, workers=1,
-                                                           tasks_per_house=parse_sizes(None, size.task_scale))))
+            stages.append(
+                (
+                    f"gen-tasks ({', '.join(kinds)}; scale {size.task_scale})",
+                    lambda: generate_original_tasks(
+                        root,
+                        seed=self.seed,
+                        kinds=kinds,
+                        progress=False,
+                        workers=1,
+                        tasks_per_house=parse_sizes(None, size.task_scale),
+                    ),
+                )
+            )
         for variant, norm in self.exp.com:
             if not ComPaths(default_prefix(root, variant, norm)).pt.is_file():
-                stages.append((f"build-com {variant} {norm}", partial(build_com_files, root, variant=variant, norm=norm)))
+                stages.append(
+                    (f"build-com {variant} {norm}", partial(build_com_files, root, variant=variant, norm=norm))
+                )
         for mp_type in self.exp.mp:
             if not (root.mp_dir(mp_type) / "manifest.json").is_file():
                 options = MpOptions(task_type=mp_type, seed=self.seed, cap=size.mp_cap, eval_size=size.mp_eval_size)
@@ -207,16 +251,31 @@ class _Chain:
         if iters is None:
             return base
         every = max(1, iters // 2)
-        return load_config(name, {"n_iters": iters, "batch_size": size.batch_size, "log_every": every,
-                                  "save_every": every, "val_max_tasks": size.val_max_tasks})
+        return load_config(
+            name,
+            {
+                "n_iters": iters,
+                "batch_size": size.batch_size,
+                "log_every": every,
+                "save_every": every,
+                "val_max_tasks": size.val_max_tasks,
+            },
+        )
 
     def train(self, config: AgentConfig, run_dir: Path) -> Any:
         """Train ``config`` into ``run_dir``, continuing a run already there (up to its ``n_iters``)."""
         from vnla_tools.agent.trainer import train
 
         resume = (run_dir / "checkpoints" / "last.pt").is_file()
-        return train(config, self.root, run_dir, device=self.device, progress=False, resume=resume,
-                     n_iters=config.training.n_iters)
+        return train(
+            config,
+            self.root,
+            run_dir,
+            device=self.device,
+            progress=False,
+            resume=resume,
+            n_iters=config.training.n_iters,
+        )
 
     def agent_stages(self) -> list[tuple[str, Callable[[], Any]]]:
         from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
@@ -232,16 +291,29 @@ class _Chain:
             run_dir = self.runs / name
             if name not in trained:
                 trained.add(name)
-                stages.append((f"train {row.label} ({name}, {config.training.n_iters} iterations, batch {config.training.batch_size})",
-                               partial(self.train, config, run_dir)))
+                stages.append(
+                    (
+                        f"train {row.label} ({name}, {config.training.n_iters} iterations, batch {config.training.batch_size})",
+                        partial(self.train, config, run_dir),
+                    )
+                )
             for split in EVAL_SPLITS:
                 tasks = self.root.path / row.eval_tasks.format(split=split) if row.eval_tasks else None
                 tag = f"{Path(row.eval_tasks).parent.name}_{split}" if row.eval_tasks else split
                 out_dir = run_dir / "eval" / f"{self.exp.id}_{tag}"
 
                 def work(c=config, r=run_dir, s=split, t=tasks, o=out_dir, label=row.label) -> None:
-                    metrics, _ = evaluate(self.root, c, split=s, seeds=seeds, run_dir=r, tasks_file=t, out_dir=o,
-                                          device=self.device, progress=False)
+                    metrics, _ = evaluate(
+                        self.root,
+                        c,
+                        split=s,
+                        seeds=seeds,
+                        run_dir=r,
+                        tasks_file=t,
+                        out_dir=o,
+                        device=self.device,
+                        progress=False,
+                    )
                     self.results[label, s] = metrics
 
                 stages.append((f"evaluate {row.label} on {tag} ({len(seeds)} seeds)", work))
@@ -254,8 +326,9 @@ class _Chain:
 
         stats = self.root.path if self.exp.layout == "stats" else None
         runs = [self.runs] if self.exp.rows else None
-        result = build_report(runs, self.out / "reports", data=self.root.path, cells="sem", dataset_stats=stats,
-                              maps_per_outcome=1)
+        result = build_report(
+            runs, self.out / "reports", data=self.root.path, cells="sem", dataset_stats=stats, maps_per_outcome=1
+        )
         self.files.append(result.index)
 
     def compare(self) -> Path:
@@ -268,15 +341,27 @@ class _Chain:
             header, rows, records = self._stats()
         else:
             header, rows, records = self._figure()
-        preset = "quick CPU preset (small world, short training: not comparable in value)" if self.quick else "full size"
+        preset = (
+            "quick CPU preset (small world, short training: not comparable in value)" if self.quick else "full size"
+        )
         seeds = self.size.eval_seeds
-        lines = [f"# Table {self.exp.id}: {self.exp.title}" if not self.exp.id.startswith("fig")
-                 else f"# Figure {self.exp.id[3:]}: {self.exp.title}", "",
-                 f"Reproduced by `vnla reproduce {self.exp.id}{' --quick' if self.quick else ''}` ({preset}). "
-                 + ("Cells: toolkit / dissertation; the toolkit's value is the mean ± 1.95·SEM over "
-                    f"{seeds} evaluation seeds, rates in %, lengths in metres." if layout in ("original", "mp") else
-                    "Cells: toolkit / dissertation." if layout == "stats" else ""),
-                 "The full report is `reports/index.md`." if layout != "com_figure" else "", ""]
+        lines = [
+            f"# Table {self.exp.id}: {self.exp.title}"
+            if not self.exp.id.startswith("fig")
+            else f"# Figure {self.exp.id[3:]}: {self.exp.title}",
+            "",
+            f"Reproduced by `vnla reproduce {self.exp.id}{' --quick' if self.quick else ''}` ({preset}). "
+            + (
+                "Cells: toolkit / dissertation; the toolkit's value is the mean ± 1.95·SEM over "
+                f"{seeds} evaluation seeds, rates in %, lengths in metres."
+                if layout in ("original", "mp")
+                else "Cells: toolkit / dissertation."
+                if layout == "stats"
+                else ""
+            ),
+            "The full report is `reports/index.md`." if layout != "com_figure" else "",
+            "",
+        ]
         if header:
             lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
             lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -301,8 +386,12 @@ class _Chain:
         ours = format_value(mean, sem, unit)
         shown = "–" if theirs is None else f"{theirs:.2f}"
         scale = 100.0 if unit == "%" else 1.0
-        record = {"metric": key, "toolkit": None if mean is None or not math.isfinite(mean) else mean * scale,
-                  "toolkit_sem195": None if sem is None or not math.isfinite(sem) else sem * scale, "dissertation": theirs}
+        record = {
+            "metric": key,
+            "toolkit": None if mean is None or not math.isfinite(mean) else mean * scale,
+            "toolkit_sem195": None if sem is None or not math.isfinite(sem) else sem * scale,
+            "dissertation": theirs,
+        }
         return f"{ours} / {shown}", record
 
     def _original(self) -> tuple[list[str], list[list[str]], list[dict[str, Any]]]:
@@ -348,11 +437,19 @@ class _Chain:
             mine = ours.get((dataset, split))
             n = f"{mine['data_points']:,}" if mine else "–"
             m = mine["mean_trajectory_length"] if mine else None
-            rows.append([dataset, split_title(split), f"{n} / {count:,}",
-                         f"{'–' if m is None else f'{m:.2f}'} / {mean:.2f}"])
-            records.append({"dataset": dataset, "split": split, "toolkit_data_points": mine["data_points"] if mine else None,
-                            "dissertation_data_points": count, "toolkit_mean_trajectory_length": m,
-                            "dissertation_mean_trajectory_length": mean})
+            rows.append(
+                [dataset, split_title(split), f"{n} / {count:,}", f"{'–' if m is None else f'{m:.2f}'} / {mean:.2f}"]
+            )
+            records.append(
+                {
+                    "dataset": dataset,
+                    "split": split,
+                    "toolkit_data_points": mine["data_points"] if mine else None,
+                    "dissertation_data_points": count,
+                    "toolkit_mean_trajectory_length": m,
+                    "dissertation_mean_trajectory_length": mean,
+                }
+            )
         return list(HEADER), rows, records
 
     def _figure(self) -> tuple[list[str], list[list[str]], list[dict[str, Any]]]:
@@ -374,8 +471,9 @@ class _Chain:
         return ["Figure", "Drawn from"], [[f"![{self.exp.title}]({target.name})", f"`{shown}`"]], []
 
 
-def reproduce_stages(table: str, out: str | Path, quick: bool = False, device: str = "cpu", data: str | Path | None = None,
-                     seed: int = 0) -> tuple[list[tuple[str, Callable[[], Any]]], _Chain]:
+def reproduce_stages(
+    table: str, out: str | Path, quick: bool = False, device: str = "cpu", data: str | Path | None = None, seed: int = 0
+) -> tuple[list[tuple[str, Callable[[], Any]]], _Chain]:
     """The stages of one reproduction in order, and the chain whose ``compare`` writes the table."""
     exp = experiment(table)
     if exp.unavailable:
@@ -390,8 +488,15 @@ def reproduce_stages(table: str, out: str | Path, quick: bool = False, device: s
     return stages, chain
 
 
-def run_reproduce(table: str, out: str | Path, quick: bool = False, device: str = "cpu", data: str | Path | None = None,
-                  seed: int = 0, echo: Callable[[str], None] = print) -> ReproduceResult:
+def run_reproduce(
+    table: str,
+    out: str | Path,
+    quick: bool = False,
+    device: str = "cpu",
+    data: str | Path | None = None,
+    seed: int = 0,
+    echo: Callable[[str], None] = print,
+) -> ReproduceResult:
     """Run every stage of ``table``'s reproduction into ``out`` (see module docstring)."""
     out = Path(out)
     if out.resolve() == (Path.cwd() / "reports").resolve():
@@ -408,5 +513,15 @@ def run_reproduce(table: str, out: str | Path, quick: bool = False, device: str 
     return ReproduceResult(out, out / f"table_{table}.md", timings, chain.files)
 
 
-__all__ = ["Experiment", "Preset", "QUICK", "FULL", "ReproduceResult", "Row", "experiment", "experiments",
-           "reproduce_stages", "run_reproduce"]
+__all__ = [
+    "Experiment",
+    "Preset",
+    "QUICK",
+    "FULL",
+    "ReproduceResult",
+    "Row",
+    "experiment",
+    "experiments",
+    "reproduce_stages",
+    "run_reproduce",
+]

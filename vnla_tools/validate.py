@@ -16,9 +16,9 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 import numpy as np
 from tqdm import tqdm
@@ -128,8 +128,14 @@ def _house_problems(root: DataRoot, scan: str, house: House, graph: NavGraph | N
     names = set(house.panoramas["name"])
     missing = [vp for vp, inc in zip(graph.ids, graph.included) if inc and vp not in names]
     if missing:
-        return [Problem(path, "panoramas", f"{len(missing)} included viewpoint(s) of the connectivity graph have no "
-                                           f"panorama line, e.g. {missing[0]}")]
+        return [
+            Problem(
+                path,
+                "panoramas",
+                f"{len(missing)} included viewpoint(s) of the connectivity graph have no "
+                f"panorama line, e.g. {missing[0]}",
+            )
+        ]
     return []
 
 
@@ -164,15 +170,23 @@ def check_houses(root: DataRoot) -> list[Problem]:
         if graph is not None:
             unknown = [vp for vp in mapping["viewpoint"] if vp not in graph.index]
             if unknown:
-                problems.append(Problem(_rel(root, mapping_file), "viewpoint",
-                                        f"{len(unknown)} viewpoint(s) not in scan {scan}, e.g. {unknown[0]}"))
+                problems.append(
+                    Problem(
+                        _rel(root, mapping_file),
+                        "viewpoint",
+                        f"{len(unknown)} viewpoint(s) not in scan {scan}, e.g. {unknown[0]}",
+                    )
+                )
         if house is not None and not mapping.equals(panorama_table_from_house(house)):
             table = panorama_table_from_house(house)
             derived = dict(zip(table["viewpoint"], table["label"]))
             given = dict(zip(mapping["viewpoint"], mapping["label"]))
             differ = sorted(vp for vp in set(derived) | set(given) if derived.get(vp) != given.get(vp))
-            detail = f"e.g. {differ[0]}: file {given.get(differ[0])}, house {derived.get(differ[0])}" if differ else \
-                "panorama or region indices differ"
+            detail = (
+                f"e.g. {differ[0]}: file {given.get(differ[0])}, house {derived.get(differ[0])}"
+                if differ
+                else "panorama or region indices differ"
+            )
             problems.append(Problem(_rel(root, mapping_file), "", f"disagrees with the .house file ({detail})"))
     return problems
 
@@ -190,8 +204,13 @@ def _house_split_problems(root: DataRoot, path: Path, items: list[dict]) -> list
     split = _split_of_file(path.name)
     if split is None:
         return []
-    expected = {"train": "train", "val_seen": "train", "test_seen": "train", "val_unseen": "val",
-                "test_unseen": "test"}[split]
+    expected = {
+        "train": "train",
+        "val_seen": "train",
+        "test_seen": "train",
+        "val_unseen": "val",
+        "test_unseen": "test",
+    }[split]
     if not root.split_file(expected).exists():
         return []
     allowed = set(root.split_scans(expected))
@@ -215,8 +234,9 @@ def check_task_files(root: DataRoot) -> list[Problem]:
         return []
     graphs, _ = _graphs(root)
     problems: list[Problem] = []
-    for path in tqdm(files, desc="task files", unit="file", file=sys.stderr, leave=False,
-                     disable=not sys.stderr.isatty()):
+    for path in tqdm(
+        files, desc="task files", unit="file", file=sys.stderr, leave=False, disable=not sys.stderr.isatty()
+    ):
         rel = _rel(root, path)
         try:
             items = parse_task_json(path)
@@ -229,8 +249,9 @@ def check_task_files(root: DataRoot) -> list[Problem]:
         found = schema_problems(items, kind)
         if not found:
             found = graph_problems(items, graphs, kind)
-        listed = [Problem(rel, f"task {p.index}" + (f", field '{p.field}'" if p.field else ""), p.message)
-                  for p in found]
+        listed = [
+            Problem(rel, f"task {p.index}" + (f", field '{p.field}'" if p.field else ""), p.message) for p in found
+        ]
         problems += _limited(listed, rel)
         if not found:
             problems += _house_split_problems(root, path, items)
@@ -270,14 +291,28 @@ def check_temporaries(root: DataRoot) -> list[Problem]:
             continue
         for path in stale_temporaries(folder):
             size = path.stat().st_size if path.exists() else 0
-            problems.append(Problem(_rel(root, path), "", f"temporary file of a killed writer ({size / 1e6:.1f} MB); "
-                                    "the next write into this folder removes it"))
+            problems.append(
+                Problem(
+                    _rel(root, path),
+                    "",
+                    f"temporary file of a killed writer ({size / 1e6:.1f} MB); "
+                    "the next write into this folder removes it",
+                )
+            )
     return problems
 
 
-CHECKERS: list[Checker] = [check_connectivity, check_splits, check_houses, check_task_files, check_features,
-                           check_temporaries]
-EXTRA_CHECKERS: list[str] = ["vnla_tools.tasks.mp_filters:check_mp_tasks"]  # "package.module:function" entries, imported when validation runs
+CHECKERS: list[Checker] = [
+    check_connectivity,
+    check_splits,
+    check_houses,
+    check_task_files,
+    check_features,
+    check_temporaries,
+]
+EXTRA_CHECKERS: list[str] = [
+    "vnla_tools.tasks.mp_filters:check_mp_tasks"
+]  # "package.module:function" entries, imported when validation runs
 
 
 def all_checkers() -> list[Checker]:

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -44,7 +45,9 @@ class AccelOptions:
 
     def check(self, device: torch.device) -> None:
         if self.precision not in PRECISIONS:
-            raise DataError(f"precision must be one of {', '.join(PRECISIONS)}, not '{self.precision}'", field="precision")
+            raise DataError(
+                f"precision must be one of {', '.join(PRECISIONS)}, not '{self.precision}'", field="precision"
+            )
         if self.precision == "fp16" and device.type != "cuda":
             raise DataError("fp16 autocast needs a CUDA device (use bf16 on CPU)", field="precision")
 
@@ -82,11 +85,11 @@ class DeviceFeatures:
         for s, scan in enumerate(tables.scans):
             lo, hi = int(tables.scan_offset[s]), int(tables.scan_offset[s + 1])
             if dense is not None:
-                part = dense[lo * NUM_VIEWS:hi * NUM_VIEWS]
+                part = dense[lo * NUM_VIEWS : hi * NUM_VIEWS]
             else:
                 vp = np.repeat(np.arange(hi - lo), NUM_VIEWS)
                 part = self.store.features([scan] * len(vp), vp, np.tile(np.arange(NUM_VIEWS), hi - lo))
-            self.table[lo * NUM_VIEWS:hi * NUM_VIEWS] = torch.from_numpy(np.ascontiguousarray(part)).to(device, dtype)
+            self.table[lo * NUM_VIEWS : hi * NUM_VIEWS] = torch.from_numpy(np.ascontiguousarray(part)).to(device, dtype)
 
     @staticmethod
     def nbytes(source: Any, tables: NavTables) -> int:
@@ -96,7 +99,9 @@ class DeviceFeatures:
 
     def tensor_at(self, global_ix: np.ndarray, view_index: np.ndarray) -> torch.Tensor:
         """Features [B, D] float32 on the device by simulator global row and view index."""
-        rows = torch.from_numpy(np.asarray(global_ix, dtype=np.int64) * NUM_VIEWS + np.asarray(view_index, dtype=np.int64))
+        rows = torch.from_numpy(
+            np.asarray(global_ix, dtype=np.int64) * NUM_VIEWS + np.asarray(view_index, dtype=np.int64)
+        )
         return self.table.index_select(0, rows.to(self.device, non_blocking=True)).float()
 
     def features_at(self, global_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
@@ -116,8 +121,11 @@ def device_features(source: Any, tables: NavTables | None, device: torch.device,
     free, _ = torch.cuda.mem_get_info(device)
     need = DeviceFeatures.nbytes(source, tables)
     if need > options.device_table_fraction * free:
-        print(f"vnla: feature table ({need / 2**30:.1f} GiB) kept on the host: it exceeds "
-              f"{options.device_table_fraction:.0%} of the free device memory", file=sys.stderr)
+        print(
+            f"vnla: feature table ({need / 2**30:.1f} GiB) kept on the host: it exceeds "
+            f"{options.device_table_fraction:.0%} of the free device memory",
+            file=sys.stderr,
+        )
         return source
     return DeviceFeatures(source, tables, device)
 
@@ -135,8 +143,10 @@ class CompiledOrEager:
                 return self.compiled(*args, **kwargs)
             except Exception as exc:  # any compiler or runtime failure of the compiled path
                 self.failed = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-                print(f"vnla: torch.compile of {self.name} failed ({self.failed[:200]}); running it eagerly",
-                      file=sys.stderr)
+                print(
+                    f"vnla: torch.compile of {self.name} failed ({self.failed[:200]}); running it eagerly",
+                    file=sys.stderr,
+                )
         return self.eager(*args, **kwargs)
 
 
@@ -157,4 +167,3 @@ def _raiser(exc: Exception) -> Callable[..., Any]:
         raise exc
 
     return fail
-

@@ -17,7 +17,9 @@ from vnla_tools.io.atomic import atomic_output
 from vnla_tools.io.dataroot import DataRoot
 
 
-def build_model(config: AgentConfig, vocab_size: int, seed: int, device: torch.device, root: DataRoot | None = None) -> VNLAModel:
+def build_model(
+    config: AgentConfig, vocab_size: int, seed: int, device: torch.device, root: DataRoot | None = None
+) -> VNLAModel:
     """The model with weights drawn from a generator seeded by ``seed``; ``root`` supplies the COM matrix (com_module)."""
     com = build_com_module(config.com.settings, config.model.img_feature_size, config.model.dropout_ratio, root)
     model = VNLAModel(config, vocab_size, com)

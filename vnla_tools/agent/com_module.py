@@ -24,8 +24,9 @@ prefix or ``.pt`` file, or a dict with keys of :data:`COM_DEFAULTS`.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -34,12 +35,13 @@ from torch.nn import functional as F
 
 from vnla_tools.agent.config import ComSettings
 from vnla_tools.agent.model import SeededDropout
+from vnla_tools.agent.view_labels import HouseViewLabels
 from vnla_tools.com import load_com
 from vnla_tools.errors import DataError
-from vnla_tools.agent.view_labels import HouseViewLabels
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import SyntheticFeatureStore
 from vnla_tools.io.labels import accepted_objects
+
 
 def _file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
@@ -71,11 +73,17 @@ class ComModule(nn.Module):
         super().__init__()
         n = int(matrix.shape[0])
         if matrix.ndim != 2 or matrix.shape[1] != n or len(labels) != n:
-            raise DataError(f"COM matrix {tuple(matrix.shape)} with {len(labels)} labels is not N x N with N labels", field="com")
+            raise DataError(
+                f"COM matrix {tuple(matrix.shape)} with {len(labels)} labels is not N x N with N labels", field="com"
+            )
         h1, h2 = hidden_sizes
         self.detector = nn.Sequential(
-            nn.Linear(feature_size, h1), nn.ReLU(), SeededDropout(dropout),
-            nn.Linear(h1, h2), nn.ReLU(), SeededDropout(dropout),
+            nn.Linear(feature_size, h1),
+            nn.ReLU(),
+            SeededDropout(dropout),
+            nn.Linear(h1, h2),
+            nn.ReLU(),
+            SeededDropout(dropout),
             nn.Linear(h2, n),
         )
         self.register_buffer("matrix", matrix.detach().to(torch.float32).clone(), persistent=False)
@@ -115,7 +123,9 @@ class ComModule(nn.Module):
         if self.detection_coefficient <= 0:
             return None
         if self._labels is None:
-            store = getattr(batch.features_store, "store", batch.features_store)  # AgentData's dense table wraps the store
+            store = getattr(
+                batch.features_store, "store", batch.features_store
+            )  # AgentData's dense table wraps the store
             self._labels = label_source(store, batch.sim.tables.graphs)
         in_view = self._labels.labels_in_view(batch.scans, batch.sim.viewpoint_ix, batch.sim.view_index)
         return self.detection_loss(feature, in_view)
@@ -128,7 +138,9 @@ def label_source(store: Any, graphs: dict) -> Any:
         return store
     root = getattr(store, "root", None)
     if root is None:
-        raise DataError("labels in view need a synthetic feature store or a data root with .house files", field="com.detection_loss")
+        raise DataError(
+            "labels in view need a synthetic feature store or a data root with .house files", field="com.detection_loss"
+        )
     return HouseViewLabels(root, graphs)
 
 
@@ -141,9 +153,11 @@ def build_com_module(
     source = settings.source(root)
     pt = source if source.suffix == ".pt" else Path(f"{source}.pt")
     if not pt.is_file():
-        hint = (f"`vnla build-com --variant {settings.variant} --norm {settings.norm}"
-                + (f" --data {root.path}" if root is not None else "")
-                + (f" --out {pt.with_suffix('')}`" if settings.path is not None else "`"))
+        hint = (
+            f"`vnla build-com --variant {settings.variant} --norm {settings.norm}"
+            + (f" --data {root.path}" if root is not None else "")
+            + (f" --out {pt.with_suffix('')}`" if settings.path is not None else "`")
+        )
         raise DataError(f"the config's COM matrix is missing; build it first with {hint}", path=pt, field="com")
     matrix, labels = load_com(source)
     return ComModule(
@@ -164,7 +178,9 @@ def com_manifest(model: nn.Module) -> dict[str, Any]:
     module = getattr(model, "extra_module", None)
     if not isinstance(module, ComModule):
         return {}
-    return {"com_matrix": {"file": module.matrix_file, "sha256": module.matrix_sha256, "shape": list(module.matrix.shape)}}
+    return {
+        "com_matrix": {"file": module.matrix_file, "sha256": module.matrix_sha256, "shape": list(module.matrix.shape)}
+    }
 
 
 def detection_scores(
@@ -194,7 +210,11 @@ def detection_scores(
             sl = slice(lo, lo + batch_size)
             feat = torch.from_numpy(store.features(list(scans[sl]), viewpoint_ix[sl], view_index[sl])).to(device)
             a = module.detect(feat)[:, module.object_columns].cpu().numpy()
-            truth = np.asarray((labels if labels is not None else store).labels_in_view(list(scans[sl]), viewpoint_ix[sl], view_index[sl]))
+            truth = np.asarray(
+                (labels if labels is not None else store).labels_in_view(
+                    list(scans[sl]), viewpoint_ix[sl], view_index[sl]
+                )
+            )
             scores.append(a)
             truths.append(truth[:, module.object_ids.cpu().numpy()])
     module.train(was_training)

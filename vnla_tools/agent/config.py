@@ -11,9 +11,10 @@ a frozen :class:`AgentConfig`; :meth:`AgentConfig.to_dict` is the flat form writ
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import data_specs
 from vnla_tools.agent.multipriority import check_mp_tasks
@@ -73,10 +74,14 @@ def com_settings(value: Any) -> ComSettings | None:
         raise DataError("com must be null, a variant name, a path or an object", field="com")
     unknown = sorted(set(value) - set(COM_DEFAULTS))
     if unknown:
-        raise DataError(f"unknown com key '{unknown[0]}' (expected {', '.join(COM_DEFAULTS)})", field=f"com.{unknown[0]}")
+        raise DataError(
+            f"unknown com key '{unknown[0]}' (expected {', '.join(COM_DEFAULTS)})", field=f"com.{unknown[0]}"
+        )
     merged = {**COM_DEFAULTS, **value}
     if merged["variant"] not in COM_VARIANTS:
-        raise DataError(f"com.variant '{merged['variant']}' is not one of {', '.join(COM_VARIANTS)}", field="com.variant")
+        raise DataError(
+            f"com.variant '{merged['variant']}' is not one of {', '.join(COM_VARIANTS)}", field="com.variant"
+        )
     if merged["norm"] not in COM_NORMS:
         raise DataError(f"com.norm '{merged['norm']}' is not one of {', '.join(COM_NORMS)}", field="com.norm")
     hidden = merged["hidden_sizes"]
@@ -235,7 +240,7 @@ class AgentConfig:
     mp: MpConfig = field(default_factory=MpConfig)
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any], path: Path | None = None) -> "AgentConfig":
+    def from_dict(cls, values: Mapping[str, Any], path: Path | None = None) -> AgentConfig:
         """From flat ``key: value`` pairs (missing keys take the defaults; ``name`` optional); validated."""
         groups: dict[str, dict[str, Any]] = {group: {} for group in GROUPS}
         for key, value in values.items():
@@ -265,7 +270,7 @@ class AgentConfig:
         """The success test of this config's runs: ``success_radius`` with ``comparison``."""
         return MetricOptions(radius=self.episode.success_radius, comparison=comparison)
 
-    def replace(self, **values: Any) -> "AgentConfig":
+    def replace(self, **values: Any) -> AgentConfig:
         """A copy with the given flat keys changed (validated)."""
         return AgentConfig.from_dict({**self.to_dict(), **values})
 
@@ -354,14 +359,18 @@ def validate_config(config: AgentConfig, path: Path | None = None) -> None:
     if len(set(classes)) != len(classes) or any(c not in range(FIRST_GOAL + 1) for c in classes):
         raise DataError("nav_classes must be distinct agent action indices", path=path, field="nav_classes")
     if START in classes and FIRST_GOAL in classes:
-        raise DataError("nav_classes holds either <start> (compat) or <first_goal> (intent)", path=path, field="nav_classes")
+        raise DataError(
+            "nav_classes holds either <start> (compat) or <first_goal> (intent)", path=path, field="nav_classes"
+        )
     com_settings(config.com.spec)
     check_mp_tasks(config.mp.tasks)
     mix = config.mp.mix_original
     if not isinstance(mix, (int, float)) or isinstance(mix, bool) or not 0.0 <= mix < 1.0:
         raise DataError("must be a number in [0, 1)", path=path, field="mix_original")
     if mix and not config.mp.tasks:
-        raise DataError("mixing original tasks in needs a multi-priority config (mp_tasks)", path=path, field="mix_original")
+        raise DataError(
+            "mixing original tasks in needs a multi-priority config (mp_tasks)", path=path, field="mix_original"
+        )
     if not isinstance(config.mp.mix_total, int) or config.mp.mix_total < 0:
         raise DataError("must be a non-negative integer", path=path, field="mix_total")
     for key in ("batch_size", "n_iters", "log_every", "save_every", "max_episode_length", "max_ask_budget"):

@@ -4,15 +4,22 @@ from __future__ import annotations
 
 import hashlib
 import sys
+from collections.abc import Sequence
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.multipriority import MP_TOKENS, file_task_kind, mix_training_tasks, mp_task_file
-from vnla_tools.agent.tasks import AgentTask, eval_time_budget, eval_time_budget_table, tasks_from_items, train_time_budget
+from vnla_tools.agent.tasks import (
+    AgentTask,
+    eval_time_budget,
+    eval_time_budget_table,
+    tasks_from_items,
+    train_time_budget,
+)
 from vnla_tools.agent.vocab import Vocab, build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.camera import NUM_VIEWS
 from vnla_tools.errors import DataError
@@ -61,8 +68,13 @@ class DenseFeatures:
 class AgentData:
     """Lazy access to one data root for a config (task kind, feature size, episode length)."""
 
-    def __init__(self, root: DataRoot, config: AgentConfig, task_files: dict[str, Path] | None = None,
-                 tasks_dir: Path | None = None) -> None:
+    def __init__(
+        self,
+        root: DataRoot,
+        config: AgentConfig,
+        task_files: dict[str, Path] | None = None,
+        tasks_dir: Path | None = None,
+    ) -> None:
         self.root = root
         self.config = config
         self.kind = config.data.task_kind
@@ -93,8 +105,13 @@ class AgentData:
             tasks = self._read(path, file_task_kind(path, self.kind))
             if self.mixes_original(split):
                 original = self._read(resolve_task_file(self.root.task_file(self.kind, split)), self.kind)
-                tasks = mix_training_tasks(tasks, original, float(self.config.mp.mix_original),
-                                           int(self.config.mp.mix_total), int(self.config.training.seed))
+                tasks = mix_training_tasks(
+                    tasks,
+                    original,
+                    float(self.config.mp.mix_original),
+                    int(self.config.mp.mix_total),
+                    int(self.config.training.seed),
+                )
             self._tasks[split] = tasks
         return self._tasks[split]
 
@@ -114,12 +131,18 @@ class AgentData:
 
     def manifest(self, splits: Sequence[str]) -> dict[str, Any]:
         """Data manifest: the data root, the SHA-256 of every task file used (and a float16 feature store)."""
-        files: dict[str, dict[str, Any]] = {s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits}
+        files: dict[str, dict[str, Any]] = {
+            s: {"path": str(self.task_file(s)), "sha256": file_sha256(self.task_file(s))} for s in splits
+        }
         for s in splits:
             if self.mixes_original(s):
                 original = self.root.task_file(self.kind, s)
-                files[s]["mixed_with"] = {"path": str(original), "sha256": file_sha256(original),
-                                          "mix_original": self.config.mp.mix_original, "episodes": len(self.tasks(s))}
+                files[s]["mixed_with"] = {
+                    "path": str(original),
+                    "sha256": file_sha256(original),
+                    "mix_original": self.config.mp.mix_original,
+                    "episodes": len(self.tasks(s)),
+                }
         out: dict[str, Any] = {"data_root": str(self.root.path), "task_files": files}
         if self.root.features_dtype != "float32":
             out["features_dtype"] = self.root.features_dtype
@@ -156,7 +179,9 @@ class AgentData:
         """The feature store; a dense in-memory table of every loaded view when it fits in ``DENSE_LIMIT`` bytes."""
         store = open_feature_store(self.root, dim=self.config.model.img_feature_size)
         if store.dim != self.config.model.img_feature_size:
-            raise DataError(f"feature store has dim {store.dim}, config img_feature_size {self.config.model.img_feature_size}")
+            raise DataError(
+                f"feature store has dim {store.dim}, config img_feature_size {self.config.model.img_feature_size}"
+            )
         if self._tables is not None and len(self._tables.local_ix) * NUM_VIEWS * store.dim * 4 <= DENSE_LIMIT:
             return DenseFeatures(store, self._tables)
         return store

@@ -13,20 +13,22 @@ exactly on a goal of a non-final subtask switches to the next one.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
-from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.advisor import lookahead, sim_to_agent
 from vnla_tools.agent.ask_teacher import AskThresholds, ask_teacher
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.tasks import AgentTask, help_budgets
 from vnla_tools.agent.verbalize import verbalize
 from vnla_tools.nav.actions import END, FIRST_GOAL, IGNORE, agent_to_sim
 from vnla_tools.nav.sim import BatchSimulator
 from vnla_tools.nav.teacher import next_actions
+
 
 @dataclass
 class EnvSettings:
@@ -45,8 +47,12 @@ class EnvSettings:
     thresholds: AskThresholds = field(default_factory=AskThresholds)
 
     @classmethod
-    def from_config(cls, config: AgentConfig) -> "EnvSettings":
-        compat = config.episode.verbal_hard_repeats == "drop" if config.episode.advisor == "verbal_hard" else config.episode.verbal_easy_empty == "keep"
+    def from_config(cls, config: AgentConfig) -> EnvSettings:
+        compat = (
+            config.episode.verbal_hard_repeats == "drop"
+            if config.episode.advisor == "verbal_hard"
+            else config.episode.verbal_easy_empty == "keep"
+        )
         return cls(
             max_episode_length=config.episode.max_episode_length,
             query_ratio=config.episode.query_ratio,
@@ -58,7 +64,9 @@ class EnvSettings:
             first_goal=config.episode.first_goal,
             mp_lookahead=config.episode.mp_lookahead,
             ask_rules=config.asking.ask_rules,
-            thresholds=AskThresholds(config.asking.deviate_threshold, config.asking.uncertain_threshold, config.asking.unmoved_threshold),
+            thresholds=AskThresholds(
+                config.asking.deviate_threshold, config.asking.uncertain_threshold, config.asking.unmoved_threshold
+            ),
         )
 
 
@@ -96,7 +104,9 @@ class EpisodeBatch:
         self.init_viewpoint = sim.viewpoint_ix.copy()
         self.path_nodes = self._start_paths(graphs)
         self.traj_len = np.asarray(time_budgets, dtype=np.int64)
-        self.ask_budget = help_budgets(self.traj_len, settings.query_ratio, settings.n_subgoal_steps, rng, settings.max_ask_budget)
+        self.ask_budget = help_budgets(
+            self.traj_len, settings.query_ratio, settings.n_subgoal_steps, rng, settings.max_ask_budget
+        )
         self.queries_unused = self.ask_budget.copy()
         self.random_ask_plan = np.zeros((b, int(self.traj_len.max())), dtype=bool)
         self._rng = rng
@@ -142,7 +152,6 @@ class EpisodeBatch:
             self.random_ask_plan[row, steps] = True
 
     # --- observations ----------------------------------------------------------------------
-
 
     def current_goals(self) -> np.ndarray:
         """[B, G] viewpoint_ix of the current subtask's goals (-1 padded)."""
@@ -223,8 +232,15 @@ class EpisodeBatch:
         rows = np.flatnonzero(asked)
         if not len(rows):
             return rows
-        actions, lengths, final = lookahead(self.sim, self.goals, self.subtask, self.n_subtasks, asked,
-                                            self.settings.n_subgoal_steps, self.settings.first_goal)
+        actions, lengths, final = lookahead(
+            self.sim,
+            self.goals,
+            self.subtask,
+            self.n_subtasks,
+            asked,
+            self.settings.n_subgoal_steps,
+            self.settings.first_goal,
+        )
         if self.settings.mp_lookahead == "compat" and (final != self.subtask).any():
             self.subtask = final
             self._current_goals = self.goals[self.rows, self.subtask]

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -18,9 +19,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from vnla_tools.agent.config import DEFAULT_CONFIG, DEFAULTS, AgentConfig, config_names, load_config, validate_config
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
+from vnla_tools.agent.config import DEFAULT_CONFIG, AgentConfig, config_names, load_config
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.multipriority import ordered_completion
@@ -29,12 +30,12 @@ from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import build_vocab, read_vocab, subgoal_vocab
 from vnla_tools.episodes import EPISODE_COLUMNS, EPISODE_SCHEMA
 from vnla_tools.errors import DataError
-from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.atomic import atomic_output, write_json
+from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.tasks import parse_task_json, read_task_text
-from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.metrics import MetricOptions, check_trajectory_edges, jsonable, summarize, summarize_seeds
 
 DEFAULT_SEEDS = (123, 435, 6757, 867, 983)
@@ -200,7 +201,9 @@ def score(rows: list[dict[str, Any]], scoring: MetricOptions) -> dict[str, Any]:
     return summarize(episodes_frame(rows), radius=scoring.radius, comparison=scoring.comparison)
 
 
-def write_results(rows: list[dict[str, Any]], out_dir: Path, scoring: MetricOptions, info: dict[str, Any]) -> dict[str, Any]:
+def write_results(
+    rows: list[dict[str, Any]], out_dir: Path, scoring: MetricOptions, info: dict[str, Any]
+) -> dict[str, Any]:
     """``episodes.parquet`` + ``metrics.json`` in ``out_dir``: the spec's metric names at the top level
     (mean over seeds), and ``per_seed``, ``mean``, ``std`` and ``sem195`` (1.95·SEM) dicts."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -218,7 +221,13 @@ def checkpoint_for(run_dir: Path, split: str, name: str | None = None) -> Path:
     folder = run_dir / "checkpoints"
     if name:
         return folder / f"{name}.pt"
-    wanted = "best_val_seen" if split.endswith("_seen") else "best_val_unseen" if split.endswith("_unseen") else "best_combined"
+    wanted = (
+        "best_val_seen"
+        if split.endswith("_seen")
+        else "best_val_unseen"
+        if split.endswith("_unseen")
+        else "best_combined"
+    )
     path = folder / f"{wanted}.pt"
     return path if path.exists() else folder / "last.pt"
 
@@ -258,7 +267,13 @@ def evaluate(
     data = AgentData(root, config, _task_files(split, tasks_file))
     data.load_scans([split])
     dev = torch.device(device)
-    info: dict[str, Any] = {"split": split, "policy": policy, "ask_policy": ask_policy, "tasks_file": str(data.task_file(split)), "time_budget": time_budget}
+    info: dict[str, Any] = {
+        "split": split,
+        "policy": policy,
+        "ask_policy": ask_policy,
+        "tasks_file": str(data.task_file(split)),
+        "time_budget": time_budget,
+    }
     if policy == "model":
         if run_dir is None:
             raise DataError("--policy model needs --run RUN_DIR", field="run")
@@ -269,7 +284,9 @@ def evaluate(
         model.load_state_dict(state["model"])
         model.eval()
         info.update(checkpoint=str(ckpt_path), checkpoint_iteration=int(state["iteration"]))
-        info.update(detection_report(model, data, {t.scan for t in data.tasks(split)}))  # COM Output A vs labels in view
+        info.update(
+            detection_report(model, data, {t.scan for t in data.tasks(split)})
+        )  # COM Output A vs labels in view
     else:
         model = None
         vocab = build_vocab([]).merged(subgoal_vocab(config.episode.advisor).tokens[3:])
@@ -282,7 +299,17 @@ def evaluate(
     start = time.perf_counter()
     for seed in seeds:
         seed_rows, _ = rollout_split(
-            data, rollout, tasks, split, int(seed), mode, name, config.training.batch_size, time_budget, bar.update, scoring
+            data,
+            rollout,
+            tasks,
+            split,
+            int(seed),
+            mode,
+            name,
+            config.training.batch_size,
+            time_budget,
+            bar.update,
+            scoring,
         )
         rows.extend(seed_rows)
     bar.close()
@@ -330,8 +357,7 @@ def config_for_tasks(path: Path) -> tuple[str, str]:
         task_type = "explicit" if rooms and all(rooms) and not Path(path).name.startswith("noroom_") else "noroom"
         name = f"cpu_mp_{task_type}_{n}"
         if name not in config_names():
-            raise DataError(f"no shipped config for {n}-subtask {task_type} tasks; choose one with --config",
-                            path=path)
+            raise DataError(f"no shipped config for {n}-subtask {task_type} tasks; choose one with --config", path=path)
         return name, f"{task_type} ({n} subtasks)"
     if "first_goal_viewpoints" in item:
         if "long_path_length" in item:
@@ -342,8 +368,9 @@ def config_for_tasks(path: Path) -> tuple[str, str]:
     return DEFAULT_CONFIG, "original"
 
 
-def evaluation_config(run_dir: Path | None, config_name: str | None,
-                      tasks_file: Path | None) -> tuple[AgentConfig, list[str]]:
+def evaluation_config(
+    run_dir: Path | None, config_name: str | None, tasks_file: Path | None
+) -> tuple[AgentConfig, list[str]]:
     """The config ``vnla evaluate`` uses, and notes for the user: the run's, the named one, else the CPU
     preset fitting ``tasks_file`` (:func:`config_for_tasks`), else ``cpu_default``; a warning when a
     given config is for another task family than the file (its episode length would not fit)."""
@@ -353,15 +380,19 @@ def evaluation_config(run_dir: Path | None, config_name: str | None,
         config = run_config(run_dir)
     elif config_name is None and tasks_file is not None:
         config = load_config(fitting)
-        notes.append(f"note: {task_type} task file, using config {fitting} (episode length "
-                     f"{config.episode.max_episode_length}); --config to choose another")
+        notes.append(
+            f"note: {task_type} task file, using config {fitting} (episode length "
+            f"{config.episode.max_episode_length}); --config to choose another"
+        )
         return config, notes
     else:
         config = load_config(config_name)
     if tasks_file is not None and bool(load_config(fitting).mp.tasks) != bool(config.mp.tasks):
         family = "multi-priority" if config.mp.tasks else "original"
-        notes.append(f"warning: {task_type} task file, but the config is for {family} tasks (episode length "
-                     f"{config.episode.max_episode_length}); {fitting} fits the file")
+        notes.append(
+            f"warning: {task_type} task file, but the config is for {family} tasks (episode length "
+            f"{config.episode.max_episode_length}); {fitting} fits the file"
+        )
     return config, notes
 
 

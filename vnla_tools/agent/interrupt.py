@@ -6,7 +6,8 @@ import contextlib
 import signal
 import sys
 import threading
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 
 class StopRequest:
@@ -22,8 +23,12 @@ class StopRequest:
         if self.signal_name is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.signal_name = signal.Signals(signum).name
-        print(f"\nvnla: {self.signal_name} received; saving a checkpoint after this iteration "
-              "(Ctrl-C again to stop without saving)", file=sys.stderr, flush=True)
+        print(
+            f"\nvnla: {self.signal_name} received; saving a checkpoint after this iteration "
+            "(Ctrl-C again to stop without saving)",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 @contextlib.contextmanager

@@ -15,9 +15,9 @@ not detached, so the ask loss reaches the decoder through it — then Linear(hid
 from __future__ import annotations
 
 import math
-from typing import cast
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import cast
 
 import torch
 from torch import nn
@@ -138,7 +138,9 @@ class VNLAModel(nn.Module):
             self.ask_head = nn.Linear(hidden, 2)
         else:
             self.ask_head = nn.Sequential(
-                nn.Linear(ask_in, config.model.ask_hidden_size), nn.ReLU(), SeededDropout(drop),
+                nn.Linear(ask_in, config.model.ask_hidden_size),
+                nn.ReLU(),
+                SeededDropout(drop),
                 nn.Linear(config.model.ask_hidden_size, 2),
             )
         self.detach_ask_features = not config.model.backprop_ask_features
@@ -184,7 +186,9 @@ class VNLAModel(nn.Module):
         """
         # Pass 1 feeds only the ask head, whose input is detached: no gradient can reach the decoder
         # from it, so it builds no autograd graph there (same values, less work).
-        graph = torch.is_grad_enabled() and not (budget is not None and self.detach_ask_features and self.pass1_no_graph)
+        graph = torch.is_grad_enabled() and not (
+            budget is not None and self.detach_ask_features and self.pass1_no_graph
+        )
         with torch.set_grad_enabled(graph):
             parts = [self.nav_embedding(prev_action), self.ask_embedding(ask), feature]
             if self.extra_input_size:

@@ -17,8 +17,9 @@ multi-priority *data* and *runs*:
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -83,7 +84,9 @@ def ordered_completion(goal_dists: Sequence[Sequence[float]], scoring: MetricOpt
     return done + [-1] * (len(goal_dists) - len(done))
 
 
-def mix_training_tasks(mp_tasks: Sequence[Any], original: Sequence[Any], ratio: float, total: int, seed: int) -> list[Any]:
+def mix_training_tasks(
+    mp_tasks: Sequence[Any], original: Sequence[Any], ratio: float, total: int, seed: int
+) -> list[Any]:
     """A training set with a fraction ``ratio`` of original episodes, the rest multi-priority ones.
 
     ``int(total · ratio)`` original and ``total`` minus that multi-priority episodes, each drawn
@@ -97,9 +100,11 @@ def mix_training_tasks(mp_tasks: Sequence[Any], original: Sequence[Any], ratio: 
     n_original = int(total * ratio)
     n_mp = total - n_original
     if n_original > len(original) or n_mp > len(mp_tasks):
-        raise DataError(f"mix_total {total} at mix_original {ratio} needs {n_original} original and {n_mp} "
-                        f"multi-priority training episodes; the files hold {len(original)} and {len(mp_tasks)}",
-                        field="mix_total")
+        raise DataError(
+            f"mix_total {total} at mix_original {ratio} needs {n_original} original and {n_mp} "
+            f"multi-priority training episodes; the files hold {len(original)} and {len(mp_tasks)}",
+            field="mix_total",
+        )
     rng = np.random.default_rng(seed)
     picked = [original[i] for i in np.sort(rng.choice(len(original), n_original, replace=False))]
     picked += [mp_tasks[i] for i in np.sort(rng.choice(len(mp_tasks), n_mp, replace=False))]

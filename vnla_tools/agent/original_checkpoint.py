@@ -71,19 +71,49 @@ WEIGHT_TABLE: tuple[tuple[str, str], ...] = (
 UNUSED_WEIGHTS = ("encoder.encoder2decoder.weight", "encoder.encoder2decoder.bias")
 # VNLA_OC: the COM module's detection head (Linear, ReLU, Dropout twice, Linear, Sigmoid) -> the toolkit's ComModule
 OC_WEIGHT_TABLE: tuple[tuple[str, str], ...] = tuple(
-    (f"decoder.object_detection.detection.{i}.{kind}", f"extra_module.detector.{i}.{kind}") for i in (0, 3, 6) for kind in ("weight", "bias")
+    (f"decoder.object_detection.detection.{i}.{kind}", f"extra_module.detector.{i}.{kind}")
+    for i in (0, 3, 6)
+    for kind in ("weight", "bias")
 )
 
 # hparam -> toolkit config key (same meaning, same value)
 HPARAM_MAP: dict[str, str] = {
     name: name
     for name in (
-        "seed", "max_input_length", "batch_size", "max_episode_length", "word_embed_size", "nav_embed_size",
-        "ask_embed_size", "hidden_size", "dropout_ratio", "nav_feedback", "ask_feedback", "lr", "weight_decay",
-        "n_iters", "min_word_count", "split_by_spaces", "start_lr_decay", "lr_decay_rate", "decay_lr_every",
-        "save_every", "log_every", "advisor", "deviate_threshold", "uncertain_threshold", "unmoved_threshold",
-        "query_ratio", "max_ask_budget", "budget_embed_size", "backprop_ask_features", "backprop_softmax",
-        "success_radius", "coverage_size", "n_subgoal_steps", "img_feature_size",
+        "seed",
+        "max_input_length",
+        "batch_size",
+        "max_episode_length",
+        "word_embed_size",
+        "nav_embed_size",
+        "ask_embed_size",
+        "hidden_size",
+        "dropout_ratio",
+        "nav_feedback",
+        "ask_feedback",
+        "lr",
+        "weight_decay",
+        "n_iters",
+        "min_word_count",
+        "split_by_spaces",
+        "start_lr_decay",
+        "lr_decay_rate",
+        "decay_lr_every",
+        "save_every",
+        "log_every",
+        "advisor",
+        "deviate_threshold",
+        "uncertain_threshold",
+        "unmoved_threshold",
+        "query_ratio",
+        "max_ask_budget",
+        "budget_embed_size",
+        "backprop_ask_features",
+        "backprop_softmax",
+        "success_radius",
+        "coverage_size",
+        "n_subgoal_steps",
+        "img_feature_size",
     )
 }
 # hparams whose only value the toolkit's model implements
@@ -128,10 +158,14 @@ def _restricted_load(path: Path) -> dict[str, Any]:
                 f"refused: the checkpoint's pickle references '{found.group(1)}' (allowed: tensors, plain containers, argparse.Namespace)",
                 path=path,
             ) from None
-        raise DataError(f"unreadable checkpoint ({type(exc).__name__}: {text.splitlines()[0] if text else ''})", path=path) from None
+        raise DataError(
+            f"unreadable checkpoint ({type(exc).__name__}: {text.splitlines()[0] if text else ''})", path=path
+        ) from None
     if not isinstance(value, dict) or not set(CHECKPOINT_KEYS) <= set(value):
         keys = sorted(value) if isinstance(value, dict) else type(value).__name__
-        raise DataError(f"not a VNLA train.py checkpoint (needs keys {', '.join(CHECKPOINT_KEYS)}; found {keys})", path=path)
+        raise DataError(
+            f"not a VNLA train.py checkpoint (needs keys {', '.join(CHECKPOINT_KEYS)}; found {keys})", path=path
+        )
     if not isinstance(value["hparams"], argparse.Namespace):
         raise DataError("hparams is not an argparse.Namespace", path=path, field="hparams")
     return value
@@ -147,7 +181,9 @@ def detect_kind(state: dict[str, torch.Tensor]) -> str:
     return "vnla"
 
 
-def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Path | None = None) -> tuple[AgentConfig, dict[str, Any]]:
+def config_from_hparams(
+    hparams: argparse.Namespace, path: Path, com_matrix: Path | None = None
+) -> tuple[AgentConfig, dict[str, Any]]:
     """(toolkit config, mapping record) from the original hparams; an unsupported value is a DataError.
 
     ``com_matrix`` (VNLA_OC): the co-occurrence matrix file the run was trained with.
@@ -161,7 +197,11 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Pat
             mapped[name] = HPARAM_MAP[name]
         elif name in HPARAM_FIXED:
             if value != HPARAM_FIXED[name]:
-                raise DataError(f"the toolkit's model supports only {name} = {HPARAM_FIXED[name]!r}, not {value!r}", path=path, field=f"hparams.{name}")
+                raise DataError(
+                    f"the toolkit's model supports only {name} = {HPARAM_FIXED[name]!r}, not {value!r}",
+                    path=path,
+                    field=f"hparams.{name}",
+                )
             mapped[name] = f"checked: {HPARAM_FIXED[name]!r}"
         elif name == "no_room":
             config["task_kind"] = "noroom" if value else "asknav"
@@ -177,14 +217,24 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Pat
             mapped[name] = "ask_baseline"
         elif name == "num_detection_layers" and com_matrix is not None:
             if value != 2:
-                raise DataError(f"the toolkit's COM module has 2 detection layers, not {value!r}", path=path, field=f"hparams.{name}")
+                raise DataError(
+                    f"the toolkit's COM module has 2 detection layers, not {value!r}",
+                    path=path,
+                    field=f"hparams.{name}",
+                )
             mapped[name] = "checked: 2 (com.hidden_sizes)"
         elif name == "teacher_ask":
             if value:
-                raise DataError("training with teacher_ask (asks by the teacher, no ask loss) has no toolkit counterpart", path=path, field="hparams.teacher_ask")
+                raise DataError(
+                    "training with teacher_ask (asks by the teacher, no ask loss) has no toolkit counterpart",
+                    path=path,
+                    field="hparams.teacher_ask",
+                )
             mapped[name] = "checked: 0"
         elif name not in HPARAM_IGNORED:
-            raise DataError(f"unknown hparam '{name}' (not in the original flags or configs)", path=path, field=f"hparams.{name}")
+            raise DataError(
+                f"unknown hparam '{name}' (not in the original flags or configs)", path=path, field=f"hparams.{name}"
+            )
     missing = sorted(set(HPARAM_MAP) - set(values) - {"backprop_softmax", "img_feature_size", "max_ask_budget"})
     if missing:
         raise DataError(f"hparams lack {', '.join(missing)}", path=path, field="hparams")
@@ -207,7 +257,11 @@ def config_from_hparams(hparams: argparse.Namespace, path: Path, com_matrix: Pat
             "verbal_hard_repeats": "drop (the original code's phrases)",
             "verbal_easy_empty": "keep (the original code's phrases)",
             "reencode": "all (the original re-encodes every row after a request)",
-            **({"com": "the matrix file given; detection head D/2, D/4 as VNLA_OC builds it"} if com_matrix is not None else {}),
+            **(
+                {"com": "the matrix file given; detection head D/2, D/4 as VNLA_OC builds it"}
+                if com_matrix is not None
+                else {}
+            ),
         },
     }
     return typed, record
@@ -240,12 +294,16 @@ def map_weights(
     known = {o for o, _ in table} | set(UNUSED_WEIGHTS)
     problems.extend(f"unexpected {name}" for name in state if name not in known)
     if problems:
-        raise DataError("model_state_dict does not match VNLA's model: " + "; ".join(problems), path=path, field="model_state_dict")
+        raise DataError(
+            "model_state_dict does not match VNLA's model: " + "; ".join(problems), path=path, field="model_state_dict"
+        )
     unused = {name: state[name].detach().clone() for name in UNUSED_WEIGHTS if name in state}
     return out, unused
 
 
-def map_optimizer(optim: dict[str, Any], state: dict[str, torch.Tensor], model: VNLAModel, path: Path, kind: str = "vnla") -> dict[str, Any]:
+def map_optimizer(
+    optim: dict[str, Any], state: dict[str, torch.Tensor], model: VNLAModel, path: Path, kind: str = "vnla"
+) -> dict[str, Any]:
     """The original Adam state re-indexed onto the toolkit's parameter order (unused layer's state dropped)."""
     names = list(state)  # the original's parameters in registration order = its optimizer indices
     toolkit_index = {name: i for i, (name, _) in enumerate(model.named_parameters())}
@@ -256,7 +314,9 @@ def map_optimizer(optim: dict[str, Any], state: dict[str, torch.Tensor], model: 
     per_param: dict[int, Any] = {}
     for index, entry in optim["state"].items():
         if not isinstance(index, int) or not 0 <= index < len(names):
-            raise DataError(f"optimizer state for parameter {index!r}, model has {len(names)}", path=path, field="optim_state_dict")
+            raise DataError(
+                f"optimizer state for parameter {index!r}, model has {len(names)}", path=path, field="optim_state_dict"
+            )
         name = names[index]
         if name in UNUSED_WEIGHTS:
             continue
@@ -275,7 +335,11 @@ def _check_vocab(vocab: Vocab, root: DataRoot, config: AgentConfig, path: Path) 
     for n, word in enumerate(words):
         if n >= len(vocab) or vocab.tokens[n] != word:
             have = vocab.tokens[n] if n < len(vocab) else "nothing"
-            raise DataError(f"the checkpoint's vocabulary has '{have}' at line {n + 1}, {train} has '{word}'", path=path, field="vocab")
+            raise DataError(
+                f"the checkpoint's vocabulary has '{have}' at line {n + 1}, {train} has '{word}'",
+                path=path,
+                field="vocab",
+            )
 
 
 def _sha256(path: Path) -> str:
@@ -289,7 +353,11 @@ def _sha256(path: Path) -> str:
 def checkpoint_role(path: Path) -> str | None:
     """The toolkit checkpoint name a ``train.py`` file name implies (``*_val_seen.ckpt`` -> ``best_val_seen``)."""
     stem = path.name[: -len(".ckpt")] if path.name.endswith(".ckpt") else path.stem
-    for suffix, role in (("_val_seen", "best_val_seen"), ("_val_unseen", "best_val_unseen"), ("_combined", "best_combined")):
+    for suffix, role in (
+        ("_val_seen", "best_val_seen"),
+        ("_val_unseen", "best_val_unseen"),
+        ("_combined", "best_combined"),
+    ):
         if stem.endswith(suffix):
             return role
     return None
@@ -324,9 +392,15 @@ def import_checkpoint(
             path=path,
         )
     if found != kind:
-        raise DataError(f"the checkpoint's tensors are those of a {found} checkpoint, not of --kind {kind}", path=path, field="kind")
+        raise DataError(
+            f"the checkpoint's tensors are those of a {found} checkpoint, not of --kind {kind}", path=path, field="kind"
+        )
     if kind == "oc" and com_matrix is None:
-        raise DataError("a VNLA_OC checkpoint needs the co-occurrence matrix it was trained with (--com FILE, e.g. matrix.pt)", path=path, field="com")
+        raise DataError(
+            "a VNLA_OC checkpoint needs the co-occurrence matrix it was trained with (--com FILE, e.g. matrix.pt)",
+            path=path,
+            field="com",
+        )
     if kind == "vnla" and com_matrix is not None:
         raise DataError("--com is for VNLA_OC checkpoints; this is a VNLA one", path=path, field="com")
     config, record = config_from_hparams(raw["hparams"], path, com_matrix if kind == "oc" else None)
@@ -336,22 +410,41 @@ def import_checkpoint(
     vocab = Vocab(vocab_tokens)
     if root is not None:
         _check_vocab(vocab, root, config, path)
-    model = VNLAModel(config, len(vocab), build_com_module(config.com.settings, config.model.img_feature_size, config.model.dropout_ratio, root))
+    model = VNLAModel(
+        config,
+        len(vocab),
+        build_com_module(config.com.settings, config.model.img_feature_size, config.model.dropout_ratio, root),
+    )
     weights, unused = map_weights(state, model, path, kind)
     model.load_state_dict(weights)
     optimizer = map_optimizer(raw["optim_state_dict"], state, model, path, kind)
-    torch.optim.Adam(model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay).load_state_dict(optimizer)
+    torch.optim.Adam(
+        model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay
+    ).load_state_dict(optimizer)
     iteration = raw["iter"]
     if not isinstance(iteration, int) or iteration < 0:
         raise DataError("iter is not a non-negative integer", path=path, field="iter")
     best = {k: float(v) for k, v in dict(raw["best_metrics"]).items()}
     sha = _sha256(path)
     manifest = {
-        "imported_from": {"path": str(path), "sha256": sha, "kind": kind, "iteration": iteration, "data_idx": raw["data_idx"], "best_metrics": best},
-        "hparams": {k: v if isinstance(v, (int, float, str, bool, type(None))) else repr(v) for k, v in vars(raw["hparams"]).items()},
+        "imported_from": {
+            "path": str(path),
+            "sha256": sha,
+            "kind": kind,
+            "iteration": iteration,
+            "data_idx": raw["data_idx"],
+            "best_metrics": best,
+        },
+        "hparams": {
+            k: v if isinstance(v, (int, float, str, bool, type(None))) else repr(v)
+            for k, v in vars(raw["hparams"]).items()
+        },
         "hparam_mapping": record,
         "weights": [{"original": o, "toolkit": t, "shape": list(weights[t].shape)} for o, t in weight_table(kind)],
-        "unused_weights": {name: {"shape": list(t.shape), "why": "the original rollout discards the encoder's final state"} for name, t in unused.items()},
+        "unused_weights": {
+            name: {"shape": list(t.shape), "why": "the original rollout discards the encoder's final state"}
+            for name, t in unused.items()
+        },
         "seed": config.training.seed,
         "tool_version": __version__,
     }
@@ -373,7 +466,9 @@ def import_checkpoint(
     return manifest
 
 
-def _write_run(out: Path, config: AgentConfig, vocab: Vocab, ckpt: dict[str, Any], manifest: dict[str, Any], role: str | None) -> None:
+def _write_run(
+    out: Path, config: AgentConfig, vocab: Vocab, ckpt: dict[str, Any], manifest: dict[str, Any], role: str | None
+) -> None:
     """Build the run folder beside ``out`` and rename it into place (no half-written folder)."""
     from vnla_tools.agent.checkpoint import save_checkpoint
     from vnla_tools.agent.vocab import write_vocab

@@ -14,8 +14,9 @@ from __future__ import annotations
 import gzip
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,9 @@ def _agent_actions(item: dict[str, Any], where: str) -> list[int]:
             elif key in SIM_TO_AGENT:
                 out.append(SIM_TO_AGENT[key])
             else:
-                raise DataError(f"{where}: agent_nav[{t}] = {list(triple)} is not a simulator action", field="agent_nav")
+                raise DataError(
+                    f"{where}: agent_nav[{t}] = {list(triple)} is not a simulator action", field="agent_nav"
+                )
         return out
     traj = item["trajectory"]
     out = []
@@ -102,7 +105,10 @@ def ask_stats(items: Sequence[dict[str, Any]]) -> dict[str, float]:
     """What the original printed about asking: queries per episode, agent and teacher ask ratios per step."""
     steps = sum(len(i.get("agent_ask", [])) for i in items)
     agent = [sum(1 for a in i.get("agent_ask", []) if int(a) == 1) for i in items]
-    out = {"queries_per_ep": float(np.mean(agent)) if items else math.nan, "agent_ratio": sum(agent) / steps if steps else math.nan}
+    out = {
+        "queries_per_ep": float(np.mean(agent)) if items else math.nan,
+        "agent_ratio": sum(agent) / steps if steps else math.nan,
+    }
     if all("teacher_ask" in i for i in items):
         teacher = sum(1 for i in items for a in i["teacher_ask"] if int(a) == 1)
         out["teacher_ratio"] = teacher / steps if steps else math.nan
@@ -137,7 +143,11 @@ def score_results(
         seen[iid] = n
     missing = [iid for iid in tasks if iid not in seen]
     if missing:
-        raise DataError(f"{len(missing)} tasks of {tasks_file} have no results item (first: {missing[0]})", path=results, field="instr_id")
+        raise DataError(
+            f"{len(missing)} tasks of {tasks_file} have no results item (first: {missing[0]})",
+            path=results,
+            field="instr_id",
+        )
     data.load_scans([split])
     has_train = root.task_file(config.data.task_kind, "train").exists()  # evaluation time budgets need the train split
     ordered = [tasks[str(item["instr_id"])] for item in items]
@@ -151,7 +161,9 @@ def score_results(
         graph = data.graphs[task.scan]
         first = traj[0][0] if isinstance(traj[0], (list, tuple)) and traj[0] else None
         if first != task.start_viewpoint:
-            raise DataError(f"{where}: trajectory starts at {first}, the task starts at {task.start_viewpoint}", field="trajectory")
+            raise DataError(
+                f"{where}: trajectory starts at {first}, the task starts at {task.start_viewpoint}", field="trajectory"
+            )
         unknown = [p[0] for p in traj if p[0] not in graph.index]
         if unknown:
             raise DataError(f"{where}: viewpoint {unknown[0]} is not in scan {task.scan}", field="trajectory")
@@ -160,7 +172,10 @@ def score_results(
         bad = np.flatnonzero((a != b) & ~graph.adjacency[a, b])
         if len(bad):
             t = int(bad[0])
-            raise DataError(f"{where}: step {t} {traj[t][0]} -> {traj[t + 1][0]} is not an edge of scan {task.scan}", field="trajectory")
+            raise DataError(
+                f"{where}: step {t} {traj[t][0]} -> {traj[t + 1][0]} is not an edge of scan {task.scan}",
+                field="trajectory",
+            )
         rows.append(episode_row(data, task, ix, _record(item, where, budget), split, seed, policy, scoring))
     check_trajectory_edges(episodes_frame(rows), data.graphs)
     info = {

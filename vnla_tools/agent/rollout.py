@@ -7,15 +7,16 @@ followed by exactly one backward.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, cast
+from typing import Any, cast
 
 import numpy as np
 import torch
 from torch import nn
 
-from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.ask_teacher import REASONS
+from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.env import EpisodeBatch
 from vnla_tools.agent.model import VNLAModel, ask_loss_scores
 from vnla_tools.agent.vocab import Vocab
@@ -72,7 +73,9 @@ class Rollout(nn.Module):
         to_class[IGNORE] = -1
         self.to_class = to_class
         self.forward_class = int(np.flatnonzero(self.nav_classes == FORWARD)[0])
-        self.walk_classes = np.array([c for c in config.model.nav_classes if c not in (END, START, FIRST_GOAL)], dtype=np.int64)
+        self.walk_classes = np.array(
+            [c for c in config.model.nav_classes if c not in (END, START, FIRST_GOAL)], dtype=np.int64
+        )
         self.reencode_all = config.episode.reencode == "all"
         self.sample_source: Callable[[torch.Tensor], np.ndarray] | None = None  # replay hook: nav samples
         self.trace: Callable[[dict[str, Any]], None] | None = None  # replay hook: per-step record
@@ -93,7 +96,9 @@ class Rollout(nn.Module):
         dev = self.device
         return self._model.encode(torch.from_numpy(ids).to(dev), torch.from_numpy(lengths))
 
-    def _reencode(self, ctx: torch.Tensor, mask: torch.Tensor, batch: EpisodeBatch, rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def _reencode(
+        self, ctx: torch.Tensor, mask: torch.Tensor, batch: EpisodeBatch, rows: np.ndarray
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Re-encode only ``rows`` (their instruction changed); widen the context if needed."""
         new_ctx, new_mask = self._encode([batch.instructions[r] for r in rows.tolist()])
         width = max(ctx.shape[1], new_ctx.shape[1])
@@ -108,7 +113,9 @@ class Rollout(nn.Module):
         index = (torch.from_numpy(rows).to(ctx.device),)
         return ctx.index_put(index, new_ctx.to(ctx.dtype)), mask.index_put(index, new_mask)  # autocast may differ
 
-    def forward(self, batch: EpisodeBatch, mode: RolloutMode, generator: torch.Generator, rng: np.random.Generator) -> RolloutResult:
+    def forward(
+        self, batch: EpisodeBatch, mode: RolloutMode, generator: torch.Generator, rng: np.random.Generator
+    ) -> RolloutResult:
         """Roll ``batch`` out to the end; returns the summed loss when ``mode.compute_loss``."""
         if mode.nav_policy not in NAV_POLICIES or mode.ask_policy not in ASK_POLICIES:
             raise DataError(f"unknown policy {mode.nav_policy}/{mode.ask_policy}", field="policy")
@@ -139,7 +146,9 @@ class Rollout(nn.Module):
                 a_in = torch.from_numpy(prev_action).to(dev)
                 budget = torch.from_numpy(np.clip(batch.queries_unused, 0, None)).to(dev)
                 allowed_t = torch.from_numpy(nav_allowed).to(dev)
-                out1 = model.decode(a_in, torch.from_numpy(prev_ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t, budget=budget)
+                out1 = model.decode(
+                    a_in, torch.from_numpy(prev_ask).to(dev), feat, h, c, ctx, mask, cov, allowed_t, budget=budget
+                )
                 nav_dist = out1.nav_softmax.detach().float().cpu().numpy()
             else:
                 own = self._reference_actions(batch, mode.nav_policy, targets, nav_allowed, rng)
@@ -162,7 +171,9 @@ class Rollout(nn.Module):
                     nav_sum += float(step_loss.detach())
                     if mode.ask_policy == "learned":
                         ask_t = torch.from_numpy(np.where(ask_target == ASK_IGNORE, -1, ask_target)).to(dev)
-                        ask_loss = _masked_ce(ask_loss_scores(cast(torch.Tensor, out1.ask_logits), self.ask_loss_on_probabilities), ask_t)
+                        ask_loss = _masked_ce(
+                            ask_loss_scores(cast(torch.Tensor, out1.ask_logits), self.ask_loss_on_probabilities), ask_t
+                        )
                         ask_sum += float(ask_loss.detach())
                         step_loss = step_loss + ask_loss
                     aux = getattr(model.extra_module, "auxiliary_loss", None)  # COM detection loss (com_module)
@@ -173,15 +184,28 @@ class Rollout(nn.Module):
                 own = self._model_actions(out2.nav_logits, out2.nav_softmax, mode, targets, generator)
             action = batch.force(own) if mode.train_conditions else own
             if self.trace is not None and use_model:
-                self.trace({"t": steps, "pass1": out1, "pass2": out2, "nav_target": targets, "ask_target": ask_target,
-                            "reason": reason, "ask": ask, "sampled": own, "action": action})
+                self.trace(
+                    {
+                        "t": steps,
+                        "pass1": out1,
+                        "pass2": out2,
+                        "nav_target": targets,
+                        "ask_target": ask_target,
+                        "reason": reason,
+                        "ask": ask,
+                        "sampled": own,
+                        "action": action,
+                    }
+                )
             batch.step(action)
             prev_action = action
             prev_ask = ask
             steps += 1
         return RolloutResult(total, nav_sum, ask_sum, steps)
 
-    def ask_decision(self, batch: EpisodeBatch, mode: RolloutMode, target: np.ndarray, logits: torch.Tensor | None) -> np.ndarray:
+    def ask_decision(
+        self, batch: EpisodeBatch, mode: RolloutMode, target: np.ndarray, logits: torch.Tensor | None
+    ) -> np.ndarray:
         """The ask actions of a step (``<ignore>`` for ended episodes, never ``ask`` without budget)."""
         policy = mode.ask_policy
         if policy == "learned":
@@ -201,7 +225,12 @@ class Rollout(nn.Module):
         return ask
 
     def _model_actions(
-        self, logits: torch.Tensor, soft: torch.Tensor, mode: RolloutMode, targets: np.ndarray | None, generator: torch.Generator
+        self,
+        logits: torch.Tensor,
+        soft: torch.Tensor,
+        mode: RolloutMode,
+        targets: np.ndarray | None,
+        generator: torch.Generator,
     ) -> np.ndarray:
         if mode.train_conditions and mode.nav_feedback == "sample" and self.sample_source is not None:
             cls = self.sample_source(soft)
@@ -214,7 +243,12 @@ class Rollout(nn.Module):
         return self.nav_classes[cls]
 
     def _reference_actions(
-        self, batch: EpisodeBatch, policy: str, targets: np.ndarray | None, allowed: np.ndarray, rng: np.random.Generator
+        self,
+        batch: EpisodeBatch,
+        policy: str,
+        targets: np.ndarray | None,
+        allowed: np.ndarray,
+        rng: np.random.Generator,
     ) -> np.ndarray:
         if policy == "teacher":
             return np.where((targets == IGNORE) & batch.ended, END, cast(np.ndarray, targets))

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,8 +46,14 @@ def _task_type(item: dict[str, Any], kind: str) -> str:
     return "noroom_mp" if kind == "noroom" or not item.get("first_end_region_name") else "explicit"
 
 
-def transformed_task(item: dict[str, Any], goal_sets: tuple[tuple[str, ...], ...], lengths: tuple[int, ...],
-                      budget_key: tuple[str, ...], task_type: str, extra: dict[str, Any] | None = None) -> AgentTask:
+def transformed_task(
+    item: dict[str, Any],
+    goal_sets: tuple[tuple[str, ...], ...],
+    lengths: tuple[int, ...],
+    budget_key: tuple[str, ...],
+    task_type: str,
+    extra: dict[str, Any] | None = None,
+) -> AgentTask:
     """An episode from an item in the transformed layout (``instr_id``, ``start_viewpoint``, ``initial_heading``, ``instruction``)."""
     return AgentTask(
         instr_id=str(item["instr_id"]),

@@ -24,9 +24,10 @@ import gzip
 import json
 import math
 import random
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -61,7 +62,14 @@ class Difference:
     theirs: Any
 
     def line(self) -> str:
-        where = ", ".join(p for p in (f"step {self.step}" if self.step is not None else "", f"row {self.row}" if self.row is not None else "") if p)
+        where = ", ".join(
+            p
+            for p in (
+                f"step {self.step}" if self.step is not None else "",
+                f"row {self.row}" if self.row is not None else "",
+            )
+            if p
+        )
         return f"{self.stage}: {where + ': ' if where else ''}{self.field}: toolkit {self.ours!r}, original {self.theirs!r}"
 
 
@@ -82,7 +90,9 @@ class TrainCheckReport:
         if ours != theirs:
             self.differences.append(Difference(stage, step, row, name, ours, theirs))
 
-    def close(self, stage: str, step: int | None, row: int | None, name: str, ours: Any, theirs: Any, rtol: float) -> None:
+    def close(
+        self, stage: str, step: int | None, row: int | None, name: str, ours: Any, theirs: Any, rtol: float
+    ) -> None:
         """Arrays equal within ``rtol`` relative (to max(|original|, 1)), -inf at the same places."""
         a = np.atleast_1d(np.asarray(ours, dtype=np.float64))
         b = np.atleast_1d(np.asarray(theirs, dtype=np.float64))
@@ -161,7 +171,14 @@ class _Setup:
         self.settings = EnvSettings.from_config(self.config)
 
     def batch(self) -> EpisodeBatch:
-        batch = EpisodeBatch(self.data.simulator(), self.data.features, self.tasks, self.traj_len, self.settings, np.random.default_rng(0))
+        batch = EpisodeBatch(
+            self.data.simulator(),
+            self.data.features,
+            self.tasks,
+            self.traj_len,
+            self.settings,
+            np.random.default_rng(0),
+        )
         batch.ask_budget = self.max_queries.copy()
         batch.queries_unused = self.max_queries.copy()
         return batch
@@ -172,17 +189,32 @@ def _check_budgets(setup: _Setup, report: TrainCheckReport) -> None:
     for r, (a, b) in enumerate(zip(ours, setup.traj_len.tolist())):
         report.equal("oracles", None, r, "traj_len", int(a), b)
     s = setup.settings
-    draws = help_budgets(setup.traj_len, s.query_ratio, s.n_subgoal_steps, _PythonUniform(int(setup.capture["hparams"].get("seed", 1))), s.max_ask_budget)
+    draws = help_budgets(
+        setup.traj_len,
+        s.query_ratio,
+        s.n_subgoal_steps,
+        _PythonUniform(int(setup.capture["hparams"].get("seed", 1))),
+        s.max_ask_budget,
+    )
     for r, (a, b) in enumerate(zip(draws.tolist(), setup.max_queries.tolist())):
         report.equal("oracles", None, r, "max_queries", int(a), b)
 
 
-def _check_encoding(setup: _Setup, encoding: dict[str, Any], texts: list[str], step: int | None, report: TrainCheckReport) -> None:
+def _check_encoding(
+    setup: _Setup, encoding: dict[str, Any], texts: list[str], step: int | None, report: TrainCheckReport
+) -> None:
     ids, lengths = setup.vocab.encode(texts, setup.config.data.max_input_length)
     for r, text in enumerate(texts):
         report.equal("oracles", step, r, "instruction", text, encoding["instructions"][r])
         n = int(lengths[r])
-        report.equal("oracles", step, r, "encoding", ids[r, :n].tolist(), [int(x) for x in encoding["seq"][r][: int(encoding["seq_lengths"][r])]])
+        report.equal(
+            "oracles",
+            step,
+            r,
+            "encoding",
+            ids[r, :n].tolist(),
+            [int(x) for x in encoding["seq"][r][: int(encoding["seq_lengths"][r])]],
+        )
 
 
 def replay_oracles(setup: _Setup, report: TrainCheckReport) -> list[dict[str, np.ndarray]]:
@@ -202,7 +234,9 @@ def replay_oracles(setup: _Setup, report: TrainCheckReport) -> list[dict[str, np
             report.equal("oracles", t, r, "active", bool(~batch.ended[r]), bool(row["active"]))
             report.equal("oracles", t, r, "viewpoint", names[r], row["viewpoint"])
             report.equal("oracles", t, r, "viewIndex", int(batch.sim.view_index[r]), int(row["viewIndex"]))
-            report.equal("oracles", t, r, "nav_mask.forward", int(batch.sim.nav_count[r] <= 1), int(row["nav_mask"][FORWARD]))
+            report.equal(
+                "oracles", t, r, "nav_mask.forward", int(batch.sim.nav_count[r] <= 1), int(row["nav_mask"][FORWARD])
+            )
             report.equal("oracles", t, r, "pass1_budget", int(batch.queries_unused[r]), int(row["pass1_budget"]))
         nav_dist = np.array([_floats(row["pass1_nav_softmax"]) for row in rows])
         ask_target, reason = batch.ask_targets(nav_dist, rollout.forward_class)
@@ -217,7 +251,14 @@ def replay_oracles(setup: _Setup, report: TrainCheckReport) -> list[dict[str, np
             if r in changed:
                 given = row["subgoal"] or {}
                 report.equal("oracles", t, r, "subgoal", batch.subgoals[r][-1], given.get("verbal_subgoal"))
-                report.equal("oracles", t, r, "subgoal_actions", batch.advice[r, : batch.advice_len[r]].tolist(), given.get("subgoal_actions"))
+                report.equal(
+                    "oracles",
+                    t,
+                    r,
+                    "subgoal_actions",
+                    batch.advice[r, : batch.advice_len[r]].tolist(),
+                    given.get("subgoal_actions"),
+                )
             report.equal("oracles", t, r, "pass2_budget", int(batch.queries_unused[r]), int(row["pass2_budget"]))
             report.equal("oracles", t, r, "pass2_ask_in", int(ask[r]), int(row["pass2_ask_in"]))
             report.equal("oracles", t, r, "teacher_nav", int(nav_target[r]), int(row["teacher_nav"]))
@@ -232,12 +273,21 @@ def replay_oracles(setup: _Setup, report: TrainCheckReport) -> list[dict[str, np
         for r, row in enumerate(rows):
             report.equal("oracles", t, r, "forced_by_advisor", bool(pending[r]), bool(row["forced_by_advisor"]))
             report.equal("oracles", t, r, "executed_nav", int(executed[r]), int(row["executed_nav"]))
-            report.equal("oracles", t, r, "env_action", [int(x) for x in triples[r]], [int(x) for x in row["env_action"]])
+            report.equal(
+                "oracles", t, r, "env_action", [int(x) for x in triples[r]], [int(x) for x in row["env_action"]]
+            )
         targets.append({"nav": nav_target.copy(), "ask": np.where(ask_target == ASK_IGNORE, -1, ask_target)})
         batch.step(np.array([int(row["executed_nav"]) for row in rows], dtype=np.int64))
     for r, episode in enumerate(capture["batch"]):
         ids = setup.data.graphs[episode["scan"]].ids
-        report.equal("oracles", None, r, "agent_path", [ids[v] for v in batch.trajectory[r]], [p[0] for p in episode["agent_path"]])
+        report.equal(
+            "oracles",
+            None,
+            r,
+            "agent_path",
+            [ids[v] for v in batch.trajectory[r]],
+            [p[0] for p in episode["agent_path"]],
+        )
     return targets
 
 
@@ -321,7 +371,9 @@ def replay_model(setup: _Setup, report: TrainCheckReport) -> None:
     masks = _MaskReplay(capture)
     model.set_mask_source(masks)
     rollout = Rollout(model, setup.vocab, setup.config)
-    samples = iter([np.array([int(r["sampled_nav"]) for r in step["rows"]], dtype=np.int64) for step in capture["steps"]])
+    samples = iter(
+        [np.array([int(r["sampled_nav"]) for r in step["rows"]], dtype=np.int64) for step in capture["steps"]]
+    )
     rollout.sample_source = lambda soft: rollout.to_class[next(samples)]
     records: list[dict[str, Any]] = []
     rollout.trace = records.append
@@ -336,32 +388,79 @@ def replay_model(setup: _Setup, report: TrainCheckReport) -> None:
     for step, rec in zip(capture["steps"], records):
         t = int(step["t"])
         for r, row in enumerate(step["rows"]):
-            report.close("model", t, r, "pass1_nav_logit", rec["pass1"].nav_logits[r].detach().tolist(), _floats(row["pass1_nav_logit"]), MODEL_RTOL)
-            report.close("model", t, r, "ask_logit", rec["pass1"].ask_logits[r].detach().tolist(), _floats(row["ask_logit"]), MODEL_RTOL)
-            report.close("model", t, r, "nav_logit", rec["pass2"].nav_logits[r].detach().tolist(), _floats(row["nav_logit"]), MODEL_RTOL)
-    report.close("model", None, None, "loss.total", float(result.loss.detach()), float(capture["loss"]["total"]), MODEL_RTOL)
+            report.close(
+                "model",
+                t,
+                r,
+                "pass1_nav_logit",
+                rec["pass1"].nav_logits[r].detach().tolist(),
+                _floats(row["pass1_nav_logit"]),
+                MODEL_RTOL,
+            )
+            report.close(
+                "model",
+                t,
+                r,
+                "ask_logit",
+                rec["pass1"].ask_logits[r].detach().tolist(),
+                _floats(row["ask_logit"]),
+                MODEL_RTOL,
+            )
+            report.close(
+                "model",
+                t,
+                r,
+                "nav_logit",
+                rec["pass2"].nav_logits[r].detach().tolist(),
+                _floats(row["nav_logit"]),
+                MODEL_RTOL,
+            )
+    report.close(
+        "model", None, None, "loss.total", float(result.loss.detach()), float(capture["loss"]["total"]), MODEL_RTOL
+    )
     result.loss.backward()
     params = dict(model.named_parameters())
     for original, toolkit in WEIGHT_TABLE:
         stats = capture["grad_norms"].get(original)
         grad = params[toolkit].grad
         if stats is None:
-            report.equal("model", None, None, f"grad {toolkit}", None if grad is None or not bool(grad.any()) else "nonzero", None)
+            report.equal(
+                "model",
+                None,
+                None,
+                f"grad {toolkit}",
+                None if grad is None or not bool(grad.any()) else "nonzero",
+                None,
+            )
             continue
         if grad is None:
             report.equal("model", None, None, f"grad {toolkit}", None, "present")
             continue
-        report.close("model", None, None, f"grad norm {toolkit}", float(grad.norm()), float(stats["l2_float32"]), MODEL_RTOL)
+        report.close(
+            "model", None, None, f"grad norm {toolkit}", float(grad.norm()), float(stats["l2_float32"]), MODEL_RTOL
+        )
         if stats.get("values_flat") is not None:
             scale = max(float(stats["abs_max"]), 1e-12)
-            diff = float(np.abs(grad.detach().reshape(-1).numpy().astype(np.float64) - np.asarray(stats["values_flat"], dtype=np.float64)).max()) / scale
+            diff = (
+                float(
+                    np.abs(
+                        grad.detach().reshape(-1).numpy().astype(np.float64)
+                        - np.asarray(stats["values_flat"], dtype=np.float64)
+                    ).max()
+                )
+                / scale
+            )
             report.close("model", None, None, f"grad values {toolkit} (max |diff| / max |grad|)", diff, 0.0, MODEL_RTOL)
 
 
 def check_train(capture_path: Path, run_dir: Path, root: DataRoot) -> TrainCheckReport:
     """Replay a captured original training iteration through the toolkit (see module docstring)."""
     if run_config(Path(run_dir)).episode.reencode != "all":
-        raise DataError("the run re-encodes only the changed rows; the original re-encodes all (config reencode: all)", path=run_dir, field="reencode")
+        raise DataError(
+            "the run re-encodes only the changed rows; the original re-encodes all (config reencode: all)",
+            path=run_dir,
+            field="reencode",
+        )
     capture = read_capture(Path(capture_path))
     setup = _Setup(capture, Path(run_dir), root)
     report = TrainCheckReport(steps=len(capture["steps"]), rows=len(capture["batch"]))

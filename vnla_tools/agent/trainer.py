@@ -21,9 +21,10 @@ import io
 import math
 import os
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -31,22 +32,22 @@ from torch import distributed as dist
 
 from vnla_tools import __version__
 from vnla_tools.agent.accel import AccelOptions, autocast, compile_decoder, device_features, grad_scaler
+from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
+from vnla_tools.agent.com_module import com_manifest
 from vnla_tools.agent.config import AgentConfig
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
 from vnla_tools.agent.evaluator import rollout_split, score
-from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
-from vnla_tools.agent.com_module import com_manifest
+from vnla_tools.agent.interrupt import StopRequest, stop_on_signals
 from vnla_tools.agent.multipriority import selection_score
 from vnla_tools.agent.rollout import Rollout, RolloutMode
 from vnla_tools.agent.vocab import Vocab, read_vocab, write_vocab
-from vnla_tools.agent.interrupt import StopRequest, stop_on_signals
 from vnla_tools.agent.warm_start import warm_start
 from vnla_tools.errors import DataError, Interrupted
-from vnla_tools.metrics import MetricOptions
 from vnla_tools.io.atomic import write_json, write_text
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.outputs import check_output_dir
+from vnla_tools.metrics import MetricOptions
 
 CHECKPOINT_NAMES = ("last", "best_val_seen", "best_val_unseen", "best_combined")
 CSV_FIELDS = ("iteration", "elapsed_s", "lr", "train_loss", "train_nav_loss", "train_ask_loss", "train_success")
@@ -93,7 +94,7 @@ class Generators:
     dropout: torch.Generator
 
     @classmethod
-    def seeded(cls, seed: int, rank: int, device: torch.device) -> "Generators":
+    def seeded(cls, seed: int, rank: int, device: torch.device) -> Generators:
         dropout = torch.Generator(device=device)
         dropout.manual_seed(seed * 1000 + rank + 1)
         return cls(
@@ -159,7 +160,9 @@ class Trainer:
         self.engine: torch.nn.Module = self.rollout
         if world_size > 1:
             self.engine = torch.nn.parallel.DistributedDataParallel(self.rollout, find_unused_parameters=True)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay)
+        self.optimizer = torch.optim.Adam(
+            self.model.parameters(), lr=config.training.lr, weight_decay=config.training.weight_decay
+        )
         self.settings = EnvSettings.from_config(config)
         self.train_tasks = data.tasks("train")
         self.train_budgets = np.asarray(data.time_budgets(self.train_tasks, "train"))
@@ -168,7 +171,9 @@ class Trainer:
         self.iteration = 0
         self.best = {"val_seen": -1.0, "val_unseen": -1.0, "combined": -1.0}
         ask = "learned" if config.asking.ask_baseline == "teacher" else config.asking.ask_baseline
-        self.train_mode = RolloutMode("model", ask, train_conditions=True, nav_feedback=config.training.nav_feedback, compute_loss=True)
+        self.train_mode = RolloutMode(
+            "model", ask, train_conditions=True, nav_feedback=config.training.nav_feedback, compute_loss=True
+        )
         self.manifest: dict[str, Any] = {}
         self.scoring = config.scoring()
 
@@ -176,7 +181,9 @@ class Trainer:
         c = self.config
         if iteration < c.training.start_lr_decay:
             return c.training.lr
-        return c.training.lr * c.training.lr_decay_rate ** ((iteration - c.training.start_lr_decay) // c.training.decay_lr_every + 1)
+        return c.training.lr * c.training.lr_decay_rate ** (
+            (iteration - c.training.start_lr_decay) // c.training.decay_lr_every + 1
+        )
 
     def step(self) -> dict[str, float]:
         """One batch: rollout with loss, one Adam step. Returns loss parts and batch success."""
@@ -222,7 +229,14 @@ class Trainer:
         metrics = score(rows, self.scoring)
         asks = np.mean([len(r["ask_steps"]) for r in rows])
         nav_error = metrics.get("nav_error", metrics.get("second_nav_error"))  # MP: error at the last subtask
-        return {"loss": loss, "success": selection_score(metrics), "oracle": metrics.get("oracle_rate"), "nav_error": nav_error, "asks": float(asks), "num": len(rows)}
+        return {
+            "loss": loss,
+            "success": selection_score(metrics),
+            "oracle": metrics.get("oracle_rate"),
+            "nav_error": nav_error,
+            "asks": float(asks),
+            "num": len(rows),
+        }
 
     # --- checkpoints -----------------------------------------------------------------------
 
@@ -333,13 +347,20 @@ def train(
         if n_iters is not None:
             config = config.replace(n_iters=n_iters)
     elif last_path.exists() and not force:
-        raise DataError("run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir)
+        raise DataError(
+            "run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir
+        )
     data = AgentData(root, config, tasks_dir=tasks_dir)
     splits = ["train"] + list(config.training.val_splits)
     data.load_scans(splits)
     vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
     trainer = Trainer(config, data, vocab, dev, rank, world, accel)
-    trainer.manifest = {"seed": config.training.seed, "tool_version": __version__, "data": data.manifest(splits), "world_size": world}
+    trainer.manifest = {
+        "seed": config.training.seed,
+        "tool_version": __version__,
+        "data": data.manifest(splits),
+        "world_size": world,
+    }
     if not trainer.accel.is_default():
         trainer.manifest["accel"] = trainer.accel.manifest()
     trainer.manifest.update(com_manifest(trainer.model))
@@ -348,7 +369,9 @@ def train(
     elif config.training.init_from is not None:
         trainer.manifest.update(warm_start(trainer.model, config, vocab.tokens, Path(config.training.init_from)))
     csv_path = run_dir / "metrics.csv"
-    fields = list(CSV_FIELDS) + [f"{s}_{k}" for s in config.training.val_splits for k in ("loss", "success", "oracle", "nav_error", "asks")]
+    fields = list(CSV_FIELDS) + [
+        f"{s}_{k}" for s in config.training.val_splits for k in ("loss", "success", "oracle", "nav_error", "asks")
+    ]
     log_rows = [r for r in _csv_rows(csv_path) if int(r["iteration"]) <= trainer.iteration] if resume else []
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -364,20 +387,54 @@ def train(
     bar = _progress(config.training.n_iters, trainer.iteration, enabled=progress and rank == 0)
     with stop_on_signals(enabled=world == 1) as stop:
         hint = f"vnla train --data {root.path} --out {run_dir}" + (f" --tasks {tasks_dir}" if tasks_dir else "")
-        _loop(trainer, config, running, bar, stop, log_rows, csv_path, fields, ckpt_dir, last_path, writer,
-              on_log, elapsed0, start, rank, world, f"{hint} --resume")
+        _loop(
+            trainer,
+            config,
+            running,
+            bar,
+            stop,
+            log_rows,
+            csv_path,
+            fields,
+            ckpt_dir,
+            last_path,
+            writer,
+            on_log,
+            elapsed0,
+            start,
+            rank,
+            world,
+            f"{hint} --resume",
+        )
     bar.close()
     if rank == 0:
         state = trainer.state()
         state["finished"] = True
         save_checkpoint(state, last_path)
-    return TrainSummary(run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {})
+    return TrainSummary(
+        run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {}
+    )
 
 
-def _loop(trainer: Trainer, config: AgentConfig, running: dict[str, float], bar: Any, stop: StopRequest,
-          log_rows: list[dict[str, Any]], csv_path: Path, fields: Sequence[str], ckpt_dir: Path, last_path: Path,
-          writer: Any, on_log: Callable[[dict[str, Any]], None] | None, elapsed0: float, start: float,
-          rank: int, world: int, resume_command: str) -> None:
+def _loop(
+    trainer: Trainer,
+    config: AgentConfig,
+    running: dict[str, float],
+    bar: Any,
+    stop: StopRequest,
+    log_rows: list[dict[str, Any]],
+    csv_path: Path,
+    fields: Sequence[str],
+    ckpt_dir: Path,
+    last_path: Path,
+    writer: Any,
+    on_log: Callable[[dict[str, Any]], None] | None,
+    elapsed0: float,
+    start: float,
+    rank: int,
+    world: int,
+    resume_command: str,
+) -> None:
     """The training iterations; ``running`` (the train columns' sums since the last log row) is saved
     with ``last.pt`` so that a resumed run logs the same rows."""
     while trainer.iteration < config.training.n_iters:
@@ -386,7 +443,9 @@ def _loop(trainer: Trainer, config: AgentConfig, running: dict[str, float], bar:
             running[key] = running.get(key, 0.0) + value
         running["n"] = running.get("n", 0.0) + 1
         bar.update(1)
-        bar.set_postfix(loss=f"{running['loss'] / running['n']:.3f}", success=f"{running['success'] / running['n']:.2f}")
+        bar.set_postfix(
+            loss=f"{running['loss'] / running['n']:.3f}", success=f"{running['success'] / running['n']:.2f}"
+        )
         it = trainer.iteration
         log_now = it % config.training.log_every == 0 or it == config.training.n_iters
         save_now = it % config.training.save_every == 0 or it == config.training.n_iters

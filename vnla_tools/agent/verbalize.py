@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from itertools import groupby
-from typing import Sequence
 
 from vnla_tools.nav.actions import DOWN, END, FIRST_GOAL, FORWARD, LEFT, RIGHT, UP
 

@@ -10,7 +10,7 @@ The camera sits at the viewpoint's connectivity position.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -35,7 +35,7 @@ class Vocab:
     def __len__(self) -> int:
         return len(self.tokens)
 
-    def merged(self, extra: Iterable[str]) -> "Vocab":
+    def merged(self, extra: Iterable[str]) -> Vocab:
         """This vocabulary followed by the tokens of ``extra`` it lacks (subgoal vocab merge)."""
         tokens = list(self.tokens)
         seen = set(tokens)

@@ -50,8 +50,14 @@ def _class_map(new: list[int], old: list[int]) -> np.ndarray:
     return np.array([old.index(x) if x in old else -1 for x in new], dtype=np.int64)
 
 
-def _axis_maps(name: str, new_shape: torch.Size, old_shape: torch.Size, new_cfg: AgentConfig,
-               old_cfg: AgentConfig, token_map: np.ndarray) -> list[np.ndarray] | None:
+def _axis_maps(
+    name: str,
+    new_shape: torch.Size,
+    old_shape: torch.Size,
+    new_cfg: AgentConfig,
+    old_cfg: AgentConfig,
+    token_map: np.ndarray,
+) -> list[np.ndarray] | None:
     """Per axis, the source index of each new index (-1: keep the new value); None when they cannot match."""
     if len(new_shape) != len(old_shape):
         return None
@@ -66,7 +72,9 @@ def _axis_maps(name: str, new_shape: torch.Size, old_shape: torch.Size, new_cfg:
             maps.append(_ask_input_map(new_cfg, old_cfg, nav_map))
         elif n == o:
             maps.append(np.arange(n))
-        elif name in ("nav_embedding.weight", "lstm.weight_ih") and axis == (0 if name == "nav_embedding.weight" else 1):
+        elif name in ("nav_embedding.weight", "lstm.weight_ih") and axis == (
+            0 if name == "nav_embedding.weight" else 1
+        ):
             maps.append(np.where(np.arange(n) < o, np.arange(n), -1))  # leading entries keep their meaning
         else:
             return None
@@ -107,6 +115,15 @@ def warm_start(model: VNLAModel, config: AgentConfig, tokens: list[str], source:
             partial.append(name)
     if not copied and not partial:
         raise DataError("init_from: no parameter of the source fits this model", path=path, field="init_from")
-    return {"init_from": {"checkpoint": str(path), "sha256": file_sha256(path), "iteration": int(state["iteration"]),
-                          "copied": len(copied), "partly_copied": partial, "kept_initial": kept,
-                          "shared_tokens": int((token_map >= 0).sum()), "tokens": len(tokens)}}
+    return {
+        "init_from": {
+            "checkpoint": str(path),
+            "sha256": file_sha256(path),
+            "iteration": int(state["iteration"]),
+            "copied": len(copied),
+            "partly_copied": partial,
+            "kept_initial": kept,
+            "shared_tokens": int((token_map >= 0).sum()),
+            "tokens": len(tokens),
+        }
+    }

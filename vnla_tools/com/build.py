@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -17,8 +18,8 @@ from vnla_tools.com.variants import ComOptions, check_variant, com_from_incidenc
 from vnla_tools.com.wordvectors import load_glove, package_glove_files
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.house import House
-from vnla_tools.io.outputs import check_output_file
 from vnla_tools.io.labels import OBJECTS_FILE, REGION_LABELS_FILE
+from vnla_tools.io.outputs import check_output_file
 
 if TYPE_CHECKING:
     from gensim.models import KeyedVectors
@@ -29,7 +30,11 @@ VARIANT_TITLES = {
     "ws": "COM-WS: GloVe word similarity",
 }
 NORM_TITLES = {"pmi": "PMI + logistic", "row": "row-wise", "none": "raw cosine"}
-VALUE_LABELS = {"pmi": "logistic(PMI), 0 to 1", "row": "C_ij / off-diagonal row sum (diagonal 1)", "none": "cosine similarity"}
+VALUE_LABELS = {
+    "pmi": "logistic(PMI), 0 to 1",
+    "row": "C_ij / off-diagonal row sum (diagonal 1)",
+    "none": "cosine similarity",
+}
 
 
 def build_com(
@@ -53,7 +58,9 @@ def build_com(
     return com_from_incidence(incidence, variant, norm, settings, vectors)
 
 
-def default_prefix(root: DataRoot, variant: str, norm: str, options: ComOptions = ComOptions(), split: str = "train") -> Path:
+def default_prefix(
+    root: DataRoot, variant: str, norm: str, options: ComOptions = ComOptions(), split: str = "train"
+) -> Path:
     """``<root>/com/<variant>_<norm>``, with norm ``raw`` for un-normalised COM-WS and a ``_<split>``
     suffix for houses other than the training split's (``com_pmi_all`` for ``--split all``)."""
     applied = effective_norm(variant, norm, options)
@@ -102,7 +109,10 @@ def build_com_files(
     applied = effective_norm(variant, norm, settings)
     prefix = Path(out) if out is not None else default_prefix(root, variant, norm, settings, split)
     check_output_file(prefix, what="COM output prefix")
-    inputs: dict[str, Any] = {"objects.tsv": sha256_file(OBJECTS_FILE), "region_labels.tsv": sha256_file(REGION_LABELS_FILE)}
+    inputs: dict[str, Any] = {
+        "objects.tsv": sha256_file(OBJECTS_FILE),
+        "region_labels.tsv": sha256_file(REGION_LABELS_FILE),
+    }
     scans: list[str] = []
     vectors = None
     if variant == "ws":
@@ -129,9 +139,10 @@ def build_com_files(
         "shape": list(matrix.shape),
         "crop": crop,
         "inputs": inputs,
-        "outputs": {p.name[len(prefix.name):]: p.name for p in ComPaths(prefix).all()},
+        "outputs": {p.name[len(prefix.name) :]: p.name for p in ComPaths(prefix).all()},
     }
     title = f"{VARIANT_TITLES[variant]} ({NORM_TITLES[applied]})"
-    paths = write_com_outputs(prefix, matrix, labels, counts, manifest, crop=window, title=title,
-                              value_label=VALUE_LABELS[applied])
+    paths = write_com_outputs(
+        prefix, matrix, labels, counts, manifest, crop=window, title=title, value_label=VALUE_LABELS[applied]
+    )
     return ComBuild(paths, variant, applied, tuple(matrix.shape), tuple(scans))

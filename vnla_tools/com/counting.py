@@ -8,8 +8,8 @@ types); room-object counts are a bincount of (room, type) over the non-zeros of 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy import sparse

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
+
 from vnla_tools.errors import DataError
 
 Crop = tuple[tuple[int, int], tuple[int, int]]
@@ -44,7 +45,9 @@ def densest_diagonal_window(matrix: np.ndarray, size: int = DEFAULT_CROP_SIZE) -
     return (start, start + size), (start, start + size)
 
 
-def _set_ticks(ax, rows: Sequence[int], cols: Sequence[int], labels: list[str], offset: tuple[int, int], fontsize: float) -> None:
+def _set_ticks(
+    ax, rows: Sequence[int], cols: Sequence[int], labels: list[str], offset: tuple[int, int], fontsize: float
+) -> None:
     ax.set_yticks([r - offset[0] for r in rows])
     ax.set_yticklabels([labels[r] for r in rows], fontsize=fontsize)
     ax.set_xticks([c - offset[1] for c in cols])
@@ -84,9 +87,7 @@ def plot_com_heatmap(
     image = full_ax.matshow(matrix, vmin=vmin, vmax=vmax, cmap="viridis")
     step = max(1, math.ceil(n_rows / FULL_PANEL_MAX_TICKS))
     _set_ticks(full_ax, range(0, n_rows, step), range(0, n_cols, step), names, (0, 0), fontsize=FULL_PANEL_FONT)
-    full_ax.add_patch(
-        Rectangle((j0 - 0.5, i0 - 0.5), j1 - j0, i1 - i0, fill=False, edgecolor="red", linewidth=1.2)
-    )
+    full_ax.add_patch(Rectangle((j0 - 0.5, i0 - 0.5), j1 - j0, i1 - i0, fill=False, edgecolor="red", linewidth=1.2))
     full_ax.set_title(f"{title}\nfull {n_rows}x{n_cols} (labelled every {step} items)", fontsize=12, pad=60)
 
     zoom_ax.matshow(matrix[i0:i1, j0:j1], vmin=vmin, vmax=vmax, cmap="viridis")

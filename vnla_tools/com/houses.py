@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -59,15 +59,15 @@ def house_incidence(house: House, region_minus_one: str = "skip", lookup: TypeLo
     with ``region_minus_one="wrap"`` take the last region/category (the original parser's quirk).
     """
     if region_minus_one not in ("skip", "wrap"):
-        raise DataError(f"unknown region_minus_one {region_minus_one!r} (expected skip or wrap)", field="region_minus_one")
+        raise DataError(
+            f"unknown region_minus_one {region_minus_one!r} (expected skip or wrap)", field="region_minus_one"
+        )
     lookup = lookup if lookup is not None else TypeLookup.from_labels()
     rooms = np.array([lookup.room_of_letter[x] for x in house.regions["label"].tolist()], dtype=np.int64)
     category_type = lookup.types(house.categories["category_mapping_index"].to_numpy(np.int64))
     n_regions, n_categories = len(rooms), len(category_type)
     region = _references(house.objects["region"].to_numpy(np.int64), n_regions, house, "region", "regions")
-    category = _references(
-        house.objects["category"].to_numpy(np.int64), n_categories, house, "category", "categories"
-    )
+    category = _references(house.objects["category"].to_numpy(np.int64), n_categories, house, "category", "categories")
     if region_minus_one == "wrap":
         region = np.where(region == -1, n_regions - 1, region)
         category = np.where(category == -1, n_categories - 1, category)

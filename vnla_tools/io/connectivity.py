@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 from scipy.sparse.csgraph import csgraph_from_dense, dijkstra
 
 from vnla_tools.errors import DataError
-from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.jsonfile import read_json
 
 
 @dataclass
@@ -143,7 +143,9 @@ def parse_connectivity(path: str | Path, scan: str | None = None) -> NavGraph:
     asym = np.argwhere(adjacency != adjacency.T)
     if len(asym):
         i, j = asym[0]
-        raise DataError(f"unobstructed is not symmetric between viewpoints {i} and {j}", path=path, field="unobstructed")
+        raise DataError(
+            f"unobstructed is not symmetric between viewpoints {i} and {j}", path=path, field="unobstructed"
+        )
     distances, next_hop = all_pairs(positions, adjacency)
     return NavGraph(scan, ids, positions, heights, included, adjacency, distances, next_hop)
 

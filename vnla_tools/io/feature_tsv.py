@@ -25,9 +25,9 @@ import json
 import os
 import struct
 import sys
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 import pybase64
@@ -67,7 +67,9 @@ def tsv_signature(tsv: Path, dtype: str) -> dict[str, object]:
 def store_paths(tsv: Path, dtype: str = "float32", cache_dir: Path | None = None) -> StorePaths:
     """Where the store of ``tsv`` lives (see module docstring)."""
     if dtype not in STORE_DTYPES:
-        raise DataError(f"feature store dtype must be one of {', '.join(STORE_DTYPES)}, not '{dtype}'", field="features_dtype")
+        raise DataError(
+            f"feature store dtype must be one of {', '.join(STORE_DTYPES)}, not '{dtype}'", field="features_dtype"
+        )
     suffix = "" if dtype == "float32" else f".{dtype}"
     if cache_dir is None and os.access(tsv.parent, os.W_OK):
         base = tsv.parent / f"{tsv.stem}{suffix}"
@@ -103,8 +105,13 @@ def conversion_lock(tsv: Path) -> Iterator[None]:
 
 def npy_header(rows: int, dim: int, dtype: str, length: int = HEADER_BYTES) -> bytes:
     """A .npy 1.0 header for a C-order ``[rows, dim]`` array, padded to exactly ``length`` bytes."""
-    text = repr({"descr": np.lib.format.dtype_to_descr(np.dtype(dtype).newbyteorder("<")), "fortran_order": False,
-                 "shape": (rows, dim)}).encode("latin1")
+    text = repr(
+        {
+            "descr": np.lib.format.dtype_to_descr(np.dtype(dtype).newbyteorder("<")),
+            "fortran_order": False,
+            "shape": (rows, dim),
+        }
+    ).encode("latin1")
     pad = length - len(_MAGIC) - 2 - len(text) - 1
     if pad < 0:
         raise ValueError("npy header does not fit")
@@ -157,7 +164,7 @@ def _fields(line: memoryview, tsv: Path, number: int) -> tuple[str, memoryview]:
             float(parts[k])
         except ValueError:
             raise DataError(f"not a number: {parts[k][:20]!r}", path=tsv, line=number, field=TSV_FIELDS[k]) from None
-    return f"{parts[0].decode()}_{parts[1].decode()}", line[sum(len(p) for p in parts[:5]) + 5:]
+    return f"{parts[0].decode()}_{parts[1].decode()}", line[sum(len(p) for p in parts[:5]) + 5 :]
 
 
 def _decode(field: memoryview, tsv: Path, number: int) -> bytes:
@@ -167,7 +174,9 @@ def _decode(field: memoryview, tsv: Path, number: int) -> bytes:
         tabs = field.tobytes().count(b"\t")
         if tabs:
             count = len(TSV_FIELDS) + tabs
-            raise DataError(f"expected {len(TSV_FIELDS)} tab-separated fields, got {count}", path=tsv, line=number) from None
+            raise DataError(
+                f"expected {len(TSV_FIELDS)} tab-separated fields, got {count}", path=tsv, line=number
+            ) from None
         raise DataError("features are not valid base64", path=tsv, line=number, field="features") from None
 
 
@@ -194,18 +203,33 @@ def convert_tsv(
     lines: list[int] = []
     seen: dict[str, int] = {}
     with atomic_outputs([paths.npy, paths.keys, paths.stamp]) as (tmp_npy, tmp_keys, tmp_stamp):
-        with open(tmp_npy, "r+b") as out, tqdm(total=size, unit="B", unit_scale=True, desc="features",
-                                                disable=not progress, file=sys.stderr, dynamic_ncols=True) as bar:
+        with (
+            open(tmp_npy, "r+b") as out,
+            tqdm(
+                total=size,
+                unit="B",
+                unit_scale=True,
+                desc="features",
+                disable=not progress,
+                file=sys.stderr,
+                dynamic_ncols=True,
+            ) as bar,
+        ):
             out.write(npy_header(0, dim, dtype))  # rewritten with the row count at the end
             for number, line in tsv_lines(tsv):
                 key, field = _fields(line, tsv, number)
                 if key in seen:
-                    raise DataError(f"duplicate row for {key} (first on line {seen[key]})", path=tsv, line=number,
-                                    field="viewpointId")
+                    raise DataError(
+                        f"duplicate row for {key} (first on line {seen[key]})",
+                        path=tsv,
+                        line=number,
+                        field="viewpointId",
+                    )
                 raw = _decode(field, tsv, number)
                 if len(raw) != row_floats * 4:
-                    raise DataError(f"expected {VIEWS}x{dim} floats, got {len(raw) / 4:g}", path=tsv, line=number,
-                                    field="features")
+                    raise DataError(
+                        f"expected {VIEWS}x{dim} floats, got {len(raw) / 4:g}", path=tsv, line=number, field="features"
+                    )
                 if dtype == "float32":
                     out.write(raw)
                 else:

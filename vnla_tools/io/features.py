@@ -24,8 +24,8 @@ the simulator's viewIndex 0..35.
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -33,9 +33,18 @@ from scipy.sparse import csr_matrix
 from vnla_tools.camera import NUM_VIEWS
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
-from vnla_tools.io.jsonfile import read_json, read_json_object
 from vnla_tools.io.dataroot import DataRoot
-from vnla_tools.io.feature_tsv import REAL_DIM, VIEWS, KeyCheck, conversion_lock, convert_tsv, is_fresh, store_paths, tsv_signature
+from vnla_tools.io.feature_tsv import (
+    REAL_DIM,
+    VIEWS,
+    KeyCheck,
+    conversion_lock,
+    convert_tsv,
+    is_fresh,
+    store_paths,
+    tsv_signature,
+)
+from vnla_tools.io.jsonfile import read_json, read_json_object
 
 REAL_TSV = "ResNet-152-imagenet.tsv"
 SYNTHETIC_DIR = "synthetic"
@@ -45,8 +54,16 @@ SYNTHETIC_ARRAYS = ("view_indptr", "view_labels", "view_weights", "view_room", "
 REGION_ARRAY = "view_region"  # format version 2: region index (within its house) of each view's viewpoint
 APPEARANCE_KEYS = ("house_style", "region_style", "viewpoint_texture")
 _APPEARANCE_STREAM = 2  # seed-sequence entry of the per-house appearance draws
-MANIFEST_KEYS = ("default_dim", "projection_seed", "num_labels", "num_rooms", "noise_bank", "room_scale",
-                 "noise_scale", "scans")
+MANIFEST_KEYS = (
+    "default_dim",
+    "projection_seed",
+    "num_labels",
+    "num_rooms",
+    "noise_bank",
+    "room_scale",
+    "noise_scale",
+    "scans",
+)
 Scans = Sequence[str] | np.ndarray
 
 
@@ -56,7 +73,9 @@ class FeatureStore(abc.ABC):
     dim: int
 
     @abc.abstractmethod
-    def features(self, scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> np.ndarray:
+    def features(
+        self, scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_index: np.ndarray
+    ) -> np.ndarray:
         """Feature rows of the views ``(scans[b], viewpoint_ix[b], view_index[b])`` as float32 ``[B, dim]``."""
 
     @abc.abstractmethod
@@ -75,11 +94,15 @@ def _batch(scans: Sequence[str] | np.ndarray, viewpoint_ix: np.ndarray, view_ind
     bad = np.flatnonzero((view < 0) | (view >= NUM_VIEWS))
     if len(bad):
         raise DataError(f"view index {view[bad[0]]} at batch position {bad[0]} is outside 0..35", field="view_index")
-    uniq, inverse = np.unique(names.astype(str), return_inverse=True) if len(names) else (np.array([], str), np.zeros(0, np.int64))
+    uniq, inverse = (
+        np.unique(names.astype(str), return_inverse=True) if len(names) else (np.array([], str), np.zeros(0, np.int64))
+    )
     return uniq, inverse, vp, view
 
 
-def _viewpoint_rows(uniq: np.ndarray, inverse: np.ndarray, vp: np.ndarray, table: dict[str, np.ndarray], what: str) -> np.ndarray:
+def _viewpoint_rows(
+    uniq: np.ndarray, inverse: np.ndarray, vp: np.ndarray, table: dict[str, np.ndarray], what: str
+) -> np.ndarray:
     """Per batch entry, ``table[scan][viewpoint_ix]`` (the first feature row of that viewpoint)."""
     for name in uniq:
         if name not in table:
@@ -102,7 +125,9 @@ def _viewpoint_rows(uniq: np.ndarray, inverse: np.ndarray, vp: np.ndarray, table
 # ---------------------------------------------------------------- synthetic store
 
 
-def projection_matrices(seed: int, dim: int, num_labels: int, num_rooms: int, noise_bank: int) -> tuple[np.ndarray, ...]:
+def projection_matrices(
+    seed: int, dim: int, num_labels: int, num_rooms: int, noise_bank: int
+) -> tuple[np.ndarray, ...]:
     """The fixed random matrices of a synthetic store: labels [L, dim], rooms [R, dim], noise bank [N, dim]."""
     rng = np.random.default_rng([seed, dim])
     labels = rng.standard_normal((num_labels, dim), dtype=np.float32)
@@ -149,11 +174,15 @@ def write_synthetic_store(
         arrays[REGION_ARRAY] = np.concatenate(regions).astype(np.uint16)
         names.append(REGION_ARRAY)
     full = dict(manifest)
-    full.update({
-        "format": SYNTHETIC_FORMAT,
-        "rows": total,
-        "scans": [{"scan": s, "offset": o, "viewpoints": int(c)} for s, o, c in zip(scans, offsets, viewpoint_counts)],
-    })
+    full.update(
+        {
+            "format": SYNTHETIC_FORMAT,
+            "rows": total,
+            "scans": [
+                {"scan": s, "offset": o, "viewpoints": int(c)} for s, o, c in zip(scans, offsets, viewpoint_counts)
+            ],
+        }
+    )
     paths = [folder / f"{name}.npy" for name in names] + [folder / MANIFEST]
     with atomic_outputs(paths) as temps:
         for tmp, name in zip(temps, names):
@@ -169,7 +198,9 @@ class SyntheticFeatureStore(FeatureStore):
         path = folder / MANIFEST
         self.manifest = read_json_object(path, "feature store manifest")
         if self.manifest.get("format") != SYNTHETIC_FORMAT:
-            raise DataError(f"not a synthetic feature store (format must be {SYNTHETIC_FORMAT})", path=path, field="format")
+            raise DataError(
+                f"not a synthetic feature store (format must be {SYNTHETIC_FORMAT})", path=path, field="format"
+            )
         for key in MANIFEST_KEYS:
             if key not in self.manifest:
                 raise DataError("missing key", path=path, field=key)
@@ -186,11 +217,15 @@ class SyntheticFeatureStore(FeatureStore):
         self.weights, self.room, self.noise = arrays["view_weights"], arrays["view_room"], arrays["view_noise"]
         self.num_labels = int(self.manifest["num_labels"])
         self.rows = {
-            s["scan"]: s["offset"] + NUM_VIEWS * np.arange(s["viewpoints"], dtype=np.int64) for s in self.manifest["scans"]
+            s["scan"]: s["offset"] + NUM_VIEWS * np.arange(s["viewpoints"], dtype=np.int64)
+            for s in self.manifest["scans"]
         }
         self.label_proj, self.room_proj, self.noise_bank = projection_matrices(
-            int(self.manifest["projection_seed"]), self.dim, self.num_labels,
-            int(self.manifest["num_rooms"]), int(self.manifest["noise_bank"]),
+            int(self.manifest["projection_seed"]),
+            self.dim,
+            self.num_labels,
+            int(self.manifest["num_rooms"]),
+            int(self.manifest["noise_bank"]),
         )
         self.room_scale = float(self.manifest["room_scale"])
         self.noise_scale = float(self.manifest["noise_scale"])
@@ -218,7 +253,7 @@ class SyntheticFeatureStore(FeatureStore):
         if house not in self._house_draws:
             entry = self.manifest["scans"][house]
             start, count = int(entry["offset"]), int(entry["viewpoints"])
-            regions = int(np.max(self.region[start:start + count * NUM_VIEWS], initial=0)) + 1
+            regions = int(np.max(self.region[start : start + count * NUM_VIEWS], initial=0)) + 1
             rng = np.random.default_rng([int(self.manifest["projection_seed"]), self.dim, _APPEARANCE_STREAM, house])
             self._house_draws[house] = (
                 rng.standard_normal((self.num_labels, self.dim), dtype=np.float32),
@@ -259,7 +294,9 @@ class SyntheticFeatureStore(FeatureStore):
     def _dense_labels(self, rows: np.ndarray) -> np.ndarray:
         return self._sparse_labels(rows).toarray()
 
-    def view_contents(self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def view_contents(
+        self, scans: Scans, viewpoint_ix: np.ndarray, view_index: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(``[B, 289]`` object weights, ``[B]`` room-letter index) of each view, before projection."""
         rows = self._rows(scans, viewpoint_ix, view_index)
         return self._dense_labels(rows), np.asarray(self.room[rows], dtype=np.int64)
@@ -311,13 +348,18 @@ def graph_key_check(root: DataRoot, tsv: Path) -> KeyCheck:
             if key not in known:
                 scan = key.split("_", 1)[0]
                 what = "viewpoint of no graph" if scan in scans else f"scan '{scan}' has no connectivity file"
-                raise DataError(f"{what}: {key}", path=tsv, line=line, field="viewpointId" if scan in scans else "scanId")
+                raise DataError(
+                    f"{what}: {key}", path=tsv, line=line, field="viewpointId" if scan in scans else "scanId"
+                )
         have = set(keys)
         for scan, items in ids.items():
             for item in items:
                 if item.get("included", True) and f"{scan}_{item['image_id']}" not in have:
-                    raise DataError(f"included viewpoint {item['image_id']} has no row in {tsv.name}",
-                                    path=root.connectivity_file(scan), field="image_id")
+                    raise DataError(
+                        f"included viewpoint {item['image_id']} has no row in {tsv.name}",
+                        path=root.connectivity_file(scan),
+                        field="image_id",
+                    )
 
     return check
 
@@ -329,8 +371,9 @@ class RealFeatureStore(FeatureStore):
     ``cache_dir`` puts the store outside the data root (see :func:`store_paths`).
     """
 
-    def __init__(self, root: DataRoot, tsv: Path, dtype: str = "float32", cache_dir: Path | None = None,
-                 progress: bool = True) -> None:
+    def __init__(
+        self, root: DataRoot, tsv: Path, dtype: str = "float32", cache_dir: Path | None = None, progress: bool = True
+    ) -> None:
         self.dim = REAL_DIM
         self.root = root
         self.paths = store_paths(tsv, dtype, cache_dir)
@@ -341,7 +384,9 @@ class RealFeatureStore(FeatureStore):
         self.matrix = np.load(self.paths.npy, mmap_mode="r")
         names = [k for k in self.paths.keys.read_text(encoding="utf-8").split("\n") if k]
         if self.matrix.shape != (len(names) * VIEWS, REAL_DIM):
-            raise DataError(f"store shape {self.matrix.shape} does not match its {len(names)} keys", path=self.paths.npy)
+            raise DataError(
+                f"store shape {self.matrix.shape} does not match its {len(names)} keys", path=self.paths.npy
+            )
         self.key_row = {name: i * VIEWS for i, name in enumerate(names)}
         self.rows: dict[str, np.ndarray] = {}
 

@@ -84,47 +84,127 @@ class _Block:
 
 
 _BLOCKS = (
-    _Block("levels", ("L",), "num_levels",
-           (("index", "i"), ("num_regions", "i"), ("label", "s"), *_POS, *_BBOX, *_zeros(5, 13))),
-    _Block("regions", ("R",), "num_regions",
-           (("index", "i"), ("level", "i"), *_zeros(2, 3), ("label", "l"), *_POS, *_BBOX, ("height", "f"),
-            *_zeros(4, 16))),
-    _Block("portals", ("P", "R"), "num_portals",
-           (("index", "i"), ("region0", "i"), ("region1", "i"), ("label", "s"),
-            *[(f"p{c}{a}", "f") for c in "01" for a in "xyz"], *_zeros(4, 11))),
-    _Block("surfaces", ("S",), "num_surfaces",
-           (("index", "i"), ("region", "i"), *_zeros(1, 3), ("label", "s"), *_POS, *_NORMAL, *_BBOX,
-            *_zeros(5, 17))),
-    _Block("vertices", ("V",), "num_vertices",
-           (("index", "i"), ("surface", "i"), ("label", "s"), *_POS, *_NORMAL, *_zeros(3, 10))),
-    _Block("panoramas", ("P",), "num_panoramas",
-           (("name", "n"), ("index", "i"), ("region", "i"), *_zeros(1, 4), *_POS, *_zeros(5, 8))),
-    _Block("images", ("I",), "num_images",
-           (("index", "i"), ("panorama", "i"), ("name", "s"), ("camera", "i"), ("yaw", "i"),
+    _Block(
+        "levels",
+        ("L",),
+        "num_levels",
+        (("index", "i"), ("num_regions", "i"), ("label", "s"), *_POS, *_BBOX, *_zeros(5, 13)),
+    ),
+    _Block(
+        "regions",
+        ("R",),
+        "num_regions",
+        (("index", "i"), ("level", "i"), *_zeros(2, 3), ("label", "l"), *_POS, *_BBOX, ("height", "f"), *_zeros(4, 16)),
+    ),
+    _Block(
+        "portals",
+        ("P", "R"),
+        "num_portals",
+        (
+            ("index", "i"),
+            ("region0", "i"),
+            ("region1", "i"),
+            ("label", "s"),
+            *[(f"p{c}{a}", "f") for c in "01" for a in "xyz"],
+            *_zeros(4, 11),
+        ),
+    ),
+    _Block(
+        "surfaces",
+        ("S",),
+        "num_surfaces",
+        (("index", "i"), ("region", "i"), *_zeros(1, 3), ("label", "s"), *_POS, *_NORMAL, *_BBOX, *_zeros(5, 17)),
+    ),
+    _Block(
+        "vertices",
+        ("V",),
+        "num_vertices",
+        (("index", "i"), ("surface", "i"), ("label", "s"), *_POS, *_NORMAL, *_zeros(3, 10)),
+    ),
+    _Block(
+        "panoramas",
+        ("P",),
+        "num_panoramas",
+        (("name", "n"), ("index", "i"), ("region", "i"), *_zeros(1, 4), *_POS, *_zeros(5, 8)),
+    ),
+    _Block(
+        "images",
+        ("I",),
+        "num_images",
+        (
+            ("index", "i"),
+            ("panorama", "i"),
+            ("name", "s"),
+            ("camera", "i"),
+            ("yaw", "i"),
             *[(f"e{r}{c}", "f") for r in range(4) for c in range(4)],
             *[(f"k{r}{c}", "f") for r in range(3) for c in range(3)],
-            ("width", "i"), ("height", "i"), *_POS, *_zeros(5, 36))),
-    _Block("categories", ("C",), "num_categories",
-           (("index", "i"), ("category_mapping_index", "i"), ("category_mapping_name", "c"),
-            ("mpcat40_index", "i"), ("mpcat40_name", "c"), *_zeros(5, 6))),
-    _Block("objects", ("O",), "num_objects",
-           (("index", "i"), ("region", "i"), ("category", "i"),
-            *[(f"{v}{a}", "f") for v in ("c", "a0", "a1", "r") for a in "xyz"], *_zeros(8, 16))),
-    _Block("segments", ("E",), "num_segments",
-           (("index", "i"), ("object", "i"), ("id", "i"), ("area", "f"), *_POS, *_BBOX, *_zeros(5, 14))),
+            ("width", "i"),
+            ("height", "i"),
+            *_POS,
+            *_zeros(5, 36),
+        ),
+    ),
+    _Block(
+        "categories",
+        ("C",),
+        "num_categories",
+        (
+            ("index", "i"),
+            ("category_mapping_index", "i"),
+            ("category_mapping_name", "c"),
+            ("mpcat40_index", "i"),
+            ("mpcat40_name", "c"),
+            *_zeros(5, 6),
+        ),
+    ),
+    _Block(
+        "objects",
+        ("O",),
+        "num_objects",
+        (
+            ("index", "i"),
+            ("region", "i"),
+            ("category", "i"),
+            *[(f"{v}{a}", "f") for v in ("c", "a0", "a1", "r") for a in "xyz"],
+            *_zeros(8, 16),
+        ),
+    ),
+    _Block(
+        "segments",
+        ("E",),
+        "num_segments",
+        (("index", "i"), ("object", "i"), ("id", "i"), ("area", "f"), *_POS, *_BBOX, *_zeros(5, 14)),
+    ),
 )
 BLOCKS = {b.table: b for b in _BLOCKS}
 TABLES = tuple(b.table for b in _BLOCKS)
 
 # H line counts, in token order 3..12 (1.1) and the 1.0 subset.
-_H_COUNTS_11 = ("num_images", "num_panoramas", "num_vertices", "num_surfaces", "num_segments", "num_objects",
-                "num_categories", "num_regions", "num_portals", "num_levels")
+_H_COUNTS_11 = (
+    "num_images",
+    "num_panoramas",
+    "num_vertices",
+    "num_surfaces",
+    "num_segments",
+    "num_objects",
+    "num_categories",
+    "num_regions",
+    "num_portals",
+    "num_levels",
+)
 _H_COUNTS_10 = ("num_images", "num_panoramas", "num_vertices", "num_surfaces", "num_regions", "num_levels")
 # Cross references checked after parsing: (table, column, referenced table).
 _REFERENCES = (
-    ("regions", "level", "levels"), ("portals", "region0", "regions"), ("portals", "region1", "regions"),
-    ("surfaces", "region", "regions"), ("vertices", "surface", "surfaces"), ("panoramas", "region", "regions"),
-    ("images", "panorama", "panoramas"), ("objects", "region", "regions"), ("objects", "category", "categories"),
+    ("regions", "level", "levels"),
+    ("portals", "region0", "regions"),
+    ("portals", "region1", "regions"),
+    ("surfaces", "region", "regions"),
+    ("vertices", "surface", "surfaces"),
+    ("panoramas", "region", "regions"),
+    ("images", "panorama", "panoramas"),
+    ("objects", "region", "regions"),
+    ("objects", "category", "categories"),
     ("segments", "object", "objects"),
 )
 _HEX32 = re.compile(r"[0-9a-fA-F]{32}")
@@ -290,8 +370,11 @@ class _Reader:
         rows = self.lines[start:end]
         if len(rows) < count:
             last = self.lines[-1][0] if self.lines else None
-            raise self.error(f"file ends inside the {block.table} block: H announces {count} {what} lines, "
-                             f"found {len(rows)}", last, block.count_field)
+            raise self.error(
+                f"file ends inside the {block.table} block: H announces {count} {what} lines, found {len(rows)}",
+                last,
+                block.count_field,
+            )
         for number, tokens in rows:
             if tokens[0] not in block.letters or len(tokens) != block.ntokens:
                 self.misplaced(block, count, number, tokens)
@@ -341,11 +424,15 @@ class _Reader:
         letter, n = tokens[0], len(tokens)
         if letter in block.letters and not _other_block_shape(block, letter, n):
             if n < block.ntokens:
-                raise self.error(f"{letter} line truncated: {n} tokens, expected {block.ntokens}", number,
-                                 block.tokens[n - 1][0])
+                raise self.error(
+                    f"{letter} line truncated: {n} tokens, expected {block.ntokens}", number, block.tokens[n - 1][0]
+                )
             raise self.error(f"{letter} line has {n} tokens, expected {block.ntokens}", number, "tokens")
-        raise self.error(f"H announces {count} {block.table} lines, but line {number} is a '{letter}' line "
-                         f"with {n} tokens", number, block.count_field)
+        raise self.error(
+            f"H announces {count} {block.table} lines, but line {number} is a '{letter}' line with {n} tokens",
+            number,
+            block.count_field,
+        )
 
 
 def _other_block_shape(block: _Block, letter: str, n: int) -> bool:
@@ -357,8 +444,11 @@ def _check_rows(reader: _Reader, tables: dict[str, pd.DataFrame], first_line: di
     for table, frame in tables.items():
         if len(frame) and not np.array_equal(frame["index"].to_numpy(), np.arange(len(frame))):
             k = int(np.argmax(frame["index"].to_numpy() != np.arange(len(frame))))
-            raise reader.error(f"{table}: index {frame['index'].iat[k]} does not match position {k} in its block",
-                               first_line[table][k], "index")
+            raise reader.error(
+                f"{table}: index {frame['index'].iat[k]} does not match position {k} in its block",
+                first_line[table][k],
+                "index",
+            )
     images = tables["images"]
     for column, high in (("camera", 2), ("yaw", 5)):
         bad = np.nonzero((images[column].to_numpy() < 0) | (images[column].to_numpy() > high))[0]
@@ -368,8 +458,11 @@ def _check_rows(reader: _Reader, tables: dict[str, pd.DataFrame], first_line: di
         values = tables[table][column].to_numpy()
         bad = np.nonzero((values < -1) | (values >= len(tables[target])))[0]
         if len(bad):
-            raise reader.error(f"{table}: {column} {values[bad[0]]} does not name one of the "
-                               f"{len(tables[target])} {target}", first_line[table][bad[0]], column)
+            raise reader.error(
+                f"{table}: {column} {values[bad[0]]} does not name one of the {len(tables[target])} {target}",
+                first_line[table][bad[0]],
+                column,
+            )
 
 
 def read_house(path: str | Path) -> House:
@@ -392,12 +485,15 @@ def read_house(path: str | Path) -> House:
     first_line: dict[str, list[int]] = {}
     for block in _BLOCKS:
         count = sizes[block.count_field]
-        first_line[block.table] = [n for n, _ in lines[reader.pos: reader.pos + count]]
+        first_line[block.table] = [n for n, _ in lines[reader.pos : reader.pos + count]]
         tables[block.table] = reader.block(block, count, block.table)
     if reader.pos < len(lines):
         number, tokens = lines[reader.pos]
-        raise reader.error(f"line after the last block announced by H (a '{tokens[0]}' line); the H counts "
-                           f"do not match the file", number, "H")
+        raise reader.error(
+            f"line after the last block announced by H (a '{tokens[0]}' line); the H counts do not match the file",
+            number,
+            "H",
+        )
     _check_rows(reader, tables, first_line)
     house = House.__new__(House)
     house.name, house.label, house.bbox = str(head["name"]), str(head["label"]), cast(Bbox, head["bbox"])
@@ -469,5 +565,3 @@ def write_house(path: str | Path, house: House, portal_letter: str = "P") -> Non
     text = house_text(house, portal_letter)
     with atomic_output(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
-
-

@@ -32,7 +32,7 @@ OBJECT_COLUMNS = ("label", "category_mapping_index", "category_mapping_name", "m
 REGION_COLUMNS = ("letter", "matterport_name", "vnla_name", "vnla_plural", "com_word")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _rows(path: Path, columns: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
     lines = path.read_text(encoding="utf-8").splitlines()
     if not lines or tuple(lines[0].split("\t")) != columns:

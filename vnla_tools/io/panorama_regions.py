@@ -40,8 +40,9 @@ def read_panorama_to_region(path: str | Path) -> pd.DataFrame:
             try:
                 int(tokens[position])
             except ValueError:
-                raise DataError(f"{tokens[position]!r} is not an integer", path=path, line=number,
-                                field=COLUMNS[position]) from None
+                raise DataError(
+                    f"{tokens[position]!r} is not an integer", path=path, line=number, field=COLUMNS[position]
+                ) from None
         if tokens[3] not in letters:
             raise DataError(f"unknown region label letter {tokens[3]!r}", path=path, line=number, field="label")
         rows.append((int(tokens[0]), tokens[1], int(tokens[2]), tokens[3]))
@@ -58,8 +59,9 @@ def panorama_table_from_house(house: House) -> pd.DataFrame:
     letters = house.regions["label"].to_numpy()
     region = pano["region"].to_numpy()
     label = ["-" if r < 0 else letters[r] for r in region]
-    frame = pd.DataFrame({"panorama_index": pano["index"], "viewpoint": pano["name"],
-                          "region_index": pano["region"], "label": label})
+    frame = pd.DataFrame(
+        {"panorama_index": pano["index"], "viewpoint": pano["name"], "region_index": pano["region"], "label": label}
+    )
     return frame.astype({"panorama_index": "int64", "region_index": "int64", "viewpoint": "str", "label": "str"})
 
 
@@ -89,8 +91,10 @@ def panorama_to_region_index(root: DataRoot | str | Path, scan: str) -> dict[str
 
 def panorama_to_region_text(table: pd.DataFrame) -> str:
     """The text of ``panorama_to_region.txt`` for a mapping table."""
-    return "".join(f"{int(p)} {v} {int(r)} {label}\n" for p, v, r, label in
-                   zip(table["panorama_index"], table["viewpoint"], table["region_index"], table["label"]))
+    return "".join(
+        f"{int(p)} {v} {int(r)} {label}\n"
+        for p, v, r, label in zip(table["panorama_index"], table["viewpoint"], table["region_index"], table["label"])
+    )
 
 
 def write_panorama_to_region(path: str | Path, source: House | pd.DataFrame) -> None:

@@ -9,8 +9,9 @@ directly; everything else goes through :func:`json.dumps` itself.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from json.encoder import encode_basestring_ascii
-from typing import IO, Any, Iterable
+from typing import IO, Any
 
 INDENT = "    "
 

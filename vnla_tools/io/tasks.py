@@ -22,23 +22,27 @@ import itertools
 import json
 import re
 import zlib
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 import fastjsonschema
 import jsonschema
 
 from vnla_tools.errors import DataError
-from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.atomic import write_json
 from vnla_tools.io.connectivity import NavGraph
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.labels import SPECS_DIR, accepted_objects
 
 TASK_KINDS = ("original", "transformed", "multipriority", "multipriority_n")
-SCHEMA_FILES = {"original": "asknav.schema.json", "transformed": "transformed.schema.json",
-                "multipriority": "multipriority.schema.json", "multipriority_n": "multipriority_n.schema.json"}
+SCHEMA_FILES = {
+    "original": "asknav.schema.json",
+    "transformed": "transformed.schema.json",
+    "multipriority": "multipriority.schema.json",
+    "multipriority_n": "multipriority_n.schema.json",
+}
 STOP = [0, 0, 0]
 TASK_FOLDERS = ("asknav", "noroom")
 _TASK_NAME = re.compile(rf"^({'|'.join(TASK_FOLDERS)})_({'|'.join(TASK_SPLITS)})\.json(\.gz)?$")
@@ -68,7 +72,7 @@ def _item_schema(kind: str) -> dict[str, Any]:
     return dict(schema["definitions"]["task"], definitions=schema["definitions"])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def item_validator(kind: str) -> Callable[[Any], Any]:
     """The item schema of ``kind`` compiled by ``fastjsonschema`` (raises ``JsonSchemaException``; no defaults filled in)."""
     return fastjsonschema.compile(_item_schema(kind), use_default=False)
@@ -191,7 +195,9 @@ def find_task_files(root: DataRoot) -> list[Path]:
     mp = root.path / "mp"
     if mp.is_dir():
         folders += sorted(p for p in mp.iterdir() if p.is_dir())
-    return [p for folder in folders if folder.is_dir() for p in sorted(folder.glob("*.json*")) if _TASK_NAME.match(p.name)]
+    return [
+        p for folder in folders if folder.is_dir() for p in sorted(folder.glob("*.json*")) if _TASK_NAME.match(p.name)
+    ]
 
 
 def read_tasks(path: str | Path, kind: str | None = None) -> list[dict[str, Any]]:
@@ -294,16 +300,23 @@ def _item_problem(item: dict[str, Any], kind: str, graph: NavGraph, objects: set
     return None
 
 
-def _multipriority_problem(item: dict[str, Any], kind: str, paths: list[list[str]],
-                           objects: set[str]) -> tuple[str, str] | None:
+def _multipriority_problem(
+    item: dict[str, Any], kind: str, paths: list[list[str]], objects: set[str]
+) -> tuple[str, str] | None:
     if kind == "multipriority":
         goal_sets = [item["first_goal_viewpoints"], item["second_goal_viewpoints"]]
         names = {"first_object_name": item["first_object_name"], "second_object_name": item["second_object_name"]}
     else:
         goal_sets = item["goal_viewpoints_per_subtask"]
         n = item["num_subtasks"]
-        for key in ("goal_viewpoints_per_subtask", "end_regions_per_subtask", "end_region_name_per_subtask",
-                    "object_name_per_subtask", "object_indices_per_subtask", "instruction_per_subtask"):
+        for key in (
+            "goal_viewpoints_per_subtask",
+            "end_regions_per_subtask",
+            "end_region_name_per_subtask",
+            "object_name_per_subtask",
+            "object_indices_per_subtask",
+            "instruction_per_subtask",
+        ):
             if key in item and len(item[key]) != n:
                 return key, f"{len(item[key])} entries for {n} subtasks"
         names = {f"object_name_per_subtask[{k}]": name for k, name in enumerate(item["object_name_per_subtask"])}
@@ -324,16 +337,18 @@ def _multipriority_problem(item: dict[str, Any], kind: str, paths: list[list[str
     return None
 
 
-def graph_problems(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], kind: str,
-                   limit: int | None = None) -> list[TaskProblem]:
+def graph_problems(
+    items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], kind: str, limit: int | None = None
+) -> list[TaskProblem]:
     """Problems of schema-valid items against the graphs: unknown scan or viewpoint, a path step that is
     not an edge, an original path that is not shortest, goals/paths/trajectories/stops that disagree."""
     objects = set(accepted_objects())
     problems: list[TaskProblem] = []
     for index, item in enumerate(items):
         graph = graphs.get(item["scan"])
-        found = (("scan", f"unknown scan '{item['scan']}'") if graph is None
-                 else _item_problem(item, kind, graph, objects))
+        found = (
+            ("scan", f"unknown scan '{item['scan']}'") if graph is None else _item_problem(item, kind, graph, objects)
+        )
         if found:
             problems.append(TaskProblem(index, *found))
             if limit is not None and len(problems) >= limit:
@@ -341,8 +356,9 @@ def graph_problems(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], 
     return problems
 
 
-def check_tasks(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], kind: str | None = None,
-                path: str | Path | None = None) -> None:
+def check_tasks(
+    items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], kind: str | None = None, path: str | Path | None = None
+) -> None:
     """Raise DataError for the first schema or graph problem of ``items``."""
     if not items:
         return
@@ -374,8 +390,9 @@ def _viewpoint_problem(item: dict[str, Any], graph: NavGraph) -> tuple[str, str]
     return None
 
 
-def viewpoint_problems(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph],
-                       limit: int | None = None) -> list[TaskProblem]:
+def viewpoint_problems(
+    items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], limit: int | None = None
+) -> list[TaskProblem]:
     """Scans and viewpoints of schema-valid items that the graphs do not know (every reader checks these)."""
     problems: list[TaskProblem] = []
     for index, item in enumerate(items):
@@ -388,7 +405,9 @@ def viewpoint_problems(items: list[dict[str, Any]], graphs: Mapping[str, NavGrap
     return problems
 
 
-def check_viewpoints(items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], path: str | Path | None = None) -> None:
+def check_viewpoints(
+    items: list[dict[str, Any]], graphs: Mapping[str, NavGraph], path: str | Path | None = None
+) -> None:
     """Raise DataError naming file, task and field for the first unknown scan or viewpoint."""
     problems = viewpoint_problems(items, graphs, limit=1)
     if problems:

@@ -53,11 +53,15 @@ def forward_actions(sim: BatchSimulator, goals: np.ndarray, guard_empty: bool = 
     return out
 
 
-def agent_to_sim(sim: BatchSimulator, agent_actions: np.ndarray, goals: np.ndarray, guard_empty: bool = True) -> np.ndarray:
+def agent_to_sim(
+    sim: BatchSimulator, agent_actions: np.ndarray, goals: np.ndarray, guard_empty: bool = True
+) -> np.ndarray:
     """Simulator triples [B, 3] for agent nav actions [B] (indices above), forward reinterpreted."""
     agent_actions = np.asarray(agent_actions, dtype=np.intp)
     if agent_actions.shape != (sim.batch_size,):
-        raise DataError(f"agent actions must have shape ({sim.batch_size},), got {agent_actions.shape}", field="actions")
+        raise DataError(
+            f"agent actions must have shape ({sim.batch_size},), got {agent_actions.shape}", field="actions"
+        )
     bad = np.flatnonzero((agent_actions < 0) | (agent_actions >= len(NAV_ACTIONS)))
     if len(bad):
         raise DataError(f"episode {int(bad[0])}: unknown agent action {int(agent_actions[bad[0]])}", field="actions")
@@ -68,7 +72,9 @@ def agent_to_sim(sim: BatchSimulator, agent_actions: np.ndarray, goals: np.ndarr
     return triples
 
 
-def sim_to_agent(triples: np.ndarray, ended: np.ndarray | None = None, stop_action: int | np.ndarray = END) -> np.ndarray:
+def sim_to_agent(
+    triples: np.ndarray, ended: np.ndarray | None = None, stop_action: int | np.ndarray = END
+) -> np.ndarray:
     """Agent nav actions [B] for simulator triples [B, 3] (docs/reference/oracles.md §1 mapping).
 
     dh > 0 right, dh < 0 left, de > 0 up, de < 0 down, index > 0 forward; a stop becomes
@@ -82,4 +88,6 @@ def sim_to_agent(triples: np.ndarray, ended: np.ndarray | None = None, stop_acti
     if ended is not None:
         stop = np.where(np.asarray(ended, dtype=bool), IGNORE, stop)
     index, dh, de = t[:, 0], t[:, 1], t[:, 2]
-    return np.select([dh > 0, dh < 0, de > 0, de < 0, index > 0], [RIGHT, LEFT, UP, DOWN, FORWARD], default=stop).astype(np.int64)
+    return np.select(
+        [dh > 0, dh < 0, de > 0, de < 0, index > 0], [RIGHT, LEFT, UP, DOWN, FORWARD], default=stop
+    ).astype(np.int64)

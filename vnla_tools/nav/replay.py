@@ -8,9 +8,9 @@ order must agree exactly; headings, elevations, relative values and distances wi
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -104,12 +104,20 @@ def read_recordings(path: str | Path) -> tuple[list[tuple[int, dict]], list[tupl
             _require(rec, TRACE_KEYS, path, line_no)
             if not isinstance(rec["steps"], list):
                 raise DataError("steps must be a list", path=path, line=line_no, field="steps")
-            for state in [rec["initial_state"]] + [s.get("state") if isinstance(s, dict) else None for s in rec["steps"]]:
+            for state in [rec["initial_state"]] + [
+                s.get("state") if isinstance(s, dict) else None for s in rec["steps"]
+            ]:
                 if not isinstance(state, dict):
-                    raise DataError("every step needs an action and a state object", path=path, line=line_no, field="steps")
+                    raise DataError(
+                        "every step needs an action and a state object", path=path, line=line_no, field="steps"
+                    )
                 _require(state, STATE_KEYS, path, line_no)
             for s in rec["steps"]:
-                if not (isinstance(s.get("action"), list) and len(s["action"]) == 3 and all(isinstance(v, int) for v in s["action"])):
+                if not (
+                    isinstance(s.get("action"), list)
+                    and len(s["action"]) == 3
+                    and all(isinstance(v, int) for v in s["action"])
+                ):
                     raise DataError("action must be three integers", path=path, line=line_no, field="action")
             traces.append((line_no, rec))
         elif "goal_viewpoints" in rec or "actions" in rec:
@@ -118,7 +126,9 @@ def read_recordings(path: str | Path) -> tuple[list[tuple[int, dict]], list[tupl
                 raise DataError("goal_viewpoints is empty", path=path, line=line_no, field="goal_viewpoints")
             teacher.append((line_no, rec))
         else:
-            raise DataError("neither a simulator trace nor a teacher trajectory (unknown keys)", path=path, line=line_no)
+            raise DataError(
+                "neither a simulator trace nor a teacher trajectory (unknown keys)", path=path, line=line_no
+            )
     return traces, teacher
 
 
@@ -153,12 +163,16 @@ def _check_starts(graphs: dict[str, NavGraph], recs: list[dict], lines: list[int
             raise DataError("start viewpoint is not included", path=path, line=line, field="start_viewpoint")
 
 
-def replay_traces(sim: BatchSimulator, recs: list[dict], report: ReplayReport, lines: list[int], path: str | Path = "") -> None:
+def replay_traces(
+    sim: BatchSimulator, recs: list[dict], report: ReplayReport, lines: list[int], path: str | Path = ""
+) -> None:
     """Replay simulator traces all at once (one batch), comparing every recorded state."""
     report.traces += len(recs)
     _check_starts(sim.tables.graphs, recs, lines, path)
     sim.new_episodes(
-        [r["scan"] for r in recs], [r["start_viewpoint"] for r in recs], [r["start_heading"] for r in recs],
+        [r["scan"] for r in recs],
+        [r["start_viewpoint"] for r in recs],
+        [r["start_heading"] for r in recs],
         [r.get("start_elevation", 0.0) for r in recs],
     )
     _compare_states(sim.states(), [r["initial_state"] for r in recs], report)
@@ -186,16 +200,23 @@ def _compare_states(ours: list[dict], gold: list[dict], report: ReplayReport) ->
         report.agreement("elevation", exact=False).add_close([s["elevation"]], [g["elevation"]])
         if ids == gids:
             for k, name in enumerate(("rel_heading", "rel_elevation", "rel_distance"), start=1):
-                report.agreement(name, exact=False).add_close([n[k] for n in s["navigable"]], [n[k] for n in g["navigable"]])
+                report.agreement(name, exact=False).add_close(
+                    [n[k] for n in s["navigable"]], [n[k] for n in g["navigable"]]
+                )
 
 
-def replay_teacher(graphs: dict[str, NavGraph], recs: list[dict], report: ReplayReport, lines: list[int], path: str | Path = "") -> None:
+def replay_teacher(
+    graphs: dict[str, NavGraph], recs: list[dict], report: ReplayReport, lines: list[int], path: str | Path = ""
+) -> None:
     """Roll the teacher from every recorded start (one batch) and compare actions, viewpoints, paths."""
     report.trajectories += len(recs)
     _check_starts(graphs, recs, lines, path)
     try:
         rolled = teacher_trajectories_batch(
-            graphs, [r["scan"] for r in recs], [r["start_viewpoint"] for r in recs], [r["start_heading"] for r in recs],
+            graphs,
+            [r["scan"] for r in recs],
+            [r["start_viewpoint"] for r in recs],
+            [r["start_heading"] for r in recs],
             [[r["goal_viewpoints"]] for r in recs],
         )
     except DataError as exc:
@@ -203,7 +224,9 @@ def replay_teacher(graphs: dict[str, NavGraph], recs: list[dict], report: Replay
     for rec, (actions, viewpoints) in zip(recs, rolled):
         gold_actions = [list(a) for a in rec["actions"]]
         n = max(len(actions), len(gold_actions))
-        report.agreement("teacher action").add([i < len(actions) and i < len(gold_actions) and actions[i] == gold_actions[i] for i in range(n)])
+        report.agreement("teacher action").add(
+            [i < len(actions) and i < len(gold_actions) and actions[i] == gold_actions[i] for i in range(n)]
+        )
         report.agreement("teacher actions (episode)").add(actions == gold_actions)
         report.agreement("teacher viewpoints").add(viewpoints == rec["viewpoints"])
         graph = graphs[rec["scan"]]
@@ -212,6 +235,10 @@ def replay_teacher(graphs: dict[str, NavGraph], recs: list[dict], report: Replay
         dist = graph.distances[start, goals]
         nearest = goals[int(np.argmin(dist))]
         if "shortest_path" in rec:
-            report.agreement("shortest_path").add([graph.ids[i] for i in graph.path_indices(start, nearest)] == rec["shortest_path"])
+            report.agreement("shortest_path").add(
+                [graph.ids[i] for i in graph.path_indices(start, nearest)] == rec["shortest_path"]
+            )
         if "shortest_distance" in rec:
-            report.agreement("shortest_distance", exact=False).add_close([float(np.min(dist))], [rec["shortest_distance"]])
+            report.agreement("shortest_distance", exact=False).add_close(
+                [float(np.min(dist))], [rec["shortest_distance"]]
+            )

@@ -20,8 +20,8 @@ one packed record per episode, gathered on the first access after a step; ``head
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -103,7 +103,9 @@ def _scan_view_lists(positions: np.ndarray, adjacency: np.ndarray) -> tuple[np.n
     sorted_ok = np.take_along_axis(visible, order, axis=2)
     ix = np.full((n, NUM_VIEWS, 1 + d_max), -1, dtype=np.intp)
     ix[:, :, 0] = np.arange(n)[:, None]
-    ix[:, :, 1:] = np.where(sorted_ok, np.take_along_axis(np.broadcast_to(neighbours[:, None, :], order.shape), order, axis=2), -1)
+    ix[:, :, 1:] = np.where(
+        sorted_ok, np.take_along_axis(np.broadcast_to(neighbours[:, None, :], order.shape), order, axis=2), -1
+    )
     rel = np.zeros((3, n, NUM_VIEWS, 1 + d_max))
     for k, values in enumerate((rel_h, rel_e, rel_d)):
         rel[k, :, :, 1:] = np.where(sorted_ok, np.take_along_axis(values, order, axis=2), 0.0)
@@ -114,8 +116,13 @@ def record_dtype(k: int) -> np.dtype:
     """One view's navigable list, padded to ``k``: viewpoint_ix (-1 padded), the three relative
     values (0 padded) and the mask."""
     return np.dtype(
-        [("ix", np.int32, (k,)), ("rel_heading", np.float32, (k,)), ("rel_elevation", np.float32, (k,)),
-         ("rel_distance", np.float32, (k,)), ("mask", np.bool_, (k,))],
+        [
+            ("ix", np.int32, (k,)),
+            ("rel_heading", np.float32, (k,)),
+            ("rel_elevation", np.float32, (k,)),
+            ("rel_distance", np.float32, (k,)),
+            ("mask", np.bool_, (k,)),
+        ],
         align=True,
     )
 
@@ -153,7 +160,7 @@ class NavTables:
     next_hop_flat: np.ndarray  # [sum n^2] viewpoint_ix
 
     @classmethod
-    def build(cls, graphs: Mapping[str, NavGraph]) -> "NavTables":
+    def build(cls, graphs: Mapping[str, NavGraph]) -> NavTables:
         """Stack the scans and compute every viewpoint's 36 navigable lists (vectorised per scan)."""
         if not graphs:
             raise DataError("a simulator needs at least one navigation graph", field="graphs")
@@ -289,7 +296,9 @@ class BatchSimulator:
         g = t.scan_offset[scan_ix] + viewpoint_ix
         bad = np.flatnonzero(~t.included[g])
         if len(bad):
-            names = ", ".join(f"{self.scans[scan_ix[i]]}/{t.graphs[self.scans[scan_ix[i]]].ids[viewpoint_ix[i]]}" for i in bad[:5])
+            names = ", ".join(
+                f"{self.scans[scan_ix[i]]}/{t.graphs[self.scans[scan_ix[i]]].ids[viewpoint_ix[i]]}" for i in bad[:5]
+            )
             raise DataError(f"episode {_list(bad)}: start viewpoint is not included ({names})", field="viewpoint")
         if not (np.isfinite(headings).all() and np.isfinite(elevations).all()):
             raise DataError("headings and elevations must be finite", field="headings")
@@ -301,7 +310,11 @@ class BatchSimulator:
         self.scan_ix = t.scan_of[global_ix]
         self.scan_base = t.scan_offset[self.scan_ix]
         self._action_shape = (len(global_ix), 3)
-        self._view_record, self._view_count_u, self._view_after = t.view_record, t.view_count.view(np.uint64), t.view_after
+        self._view_record, self._view_count_u, self._view_after = (
+            t.view_record,
+            t.view_count.view(np.uint64),
+            t.view_after,
+        )
         self._view_target, self._view_viewpoint = t.view_target, t.view_viewpoint
         self._step = step  # every episode of a batch starts together and counts every call
         self._refresh(global_ix * NUM_VIEWS + view_index, view_index)
@@ -385,7 +398,11 @@ class BatchSimulator:
         Only the sign of the deltas matters; an index outside the navigable list is a DataError
         naming the episode(s), and then no episode moves.
         """
-        a = actions if type(actions) is np.ndarray and actions.dtype == np.int64 else np.asarray(actions, dtype=np.int64)
+        a = (
+            actions
+            if type(actions) is np.ndarray and actions.dtype == np.int64
+            else np.asarray(actions, dtype=np.int64)
+        )
         if a.shape != self._action_shape:
             raise DataError(f"actions must have shape {self._action_shape}, got {a.shape}", field="actions")
         index = a[:, 0]
@@ -400,7 +417,9 @@ class BatchSimulator:
 
     def _raise_bad_index(self, index: np.ndarray) -> None:
         bad = np.flatnonzero((index < 0) | (index >= self.nav_count))
-        parts = [f"episode {b}: navigable index {int(index[b])} not in 0..{int(self.nav_count[b]) - 1}" for b in bad[:5]]
+        parts = [
+            f"episode {b}: navigable index {int(index[b])} not in 0..{int(self.nav_count[b]) - 1}" for b in bad[:5]
+        ]
         more = f" (and {len(bad) - 5} more)" if len(bad) > 5 else ""
         raise DataError("invalid action: " + "; ".join(parts) + more, field="actions")
 
@@ -409,10 +428,20 @@ class BatchSimulator:
     def states(self) -> list[dict]:
         """Per-episode MatterSim-style states built from the arrays (slow path, for inspection/IO)."""
         graphs = self.tables.graphs
-        nav = zip(self.nav_ix.tolist(), self.nav_rel_heading.tolist(), self.nav_rel_elevation.tolist(), self.nav_rel_distance.tolist())
+        nav = zip(
+            self.nav_ix.tolist(),
+            self.nav_rel_heading.tolist(),
+            self.nav_rel_elevation.tolist(),
+            self.nav_rel_distance.tolist(),
+        )
         pose = zip(
-            self.scan_ix.tolist(), self.viewpoint_ix.tolist(), self.view_index.tolist(), self.heading.tolist(),
-            self.elevation.tolist(), self.step.tolist(), self.nav_count.tolist(),
+            self.scan_ix.tolist(),
+            self.viewpoint_ix.tolist(),
+            self.view_index.tolist(),
+            self.heading.tolist(),
+            self.elevation.tolist(),
+            self.step.tolist(),
+            self.nav_count.tolist(),
         )
         out = []
         for (scan_ix, vp, view, heading, elevation, step, n), (ix, rel_h, rel_e, rel_d) in zip(pose, nav):
@@ -436,11 +465,11 @@ class BatchSimulator:
         t = self.tables
         return [t.graphs[self.scans[s]].ids[v] for s, v in zip(self.scan_ix.tolist(), self.viewpoint_ix.tolist())]
 
-    def copy(self) -> "BatchSimulator":
+    def copy(self) -> BatchSimulator:
         """Independent copy of the episode state; the (read-only) tables are shared."""
         return self.select(np.arange(len(self._row)))
 
-    def select(self, rows: np.ndarray) -> "BatchSimulator":
+    def select(self, rows: np.ndarray) -> BatchSimulator:
         """New simulator holding the episodes ``rows`` (indices or a boolean mask), state copied."""
         rows = np.asarray(rows)
         rows = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.intp)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -86,7 +86,11 @@ def next_actions(sim: BatchSimulator, goals: np.ndarray) -> np.ndarray:
 
 
 def teacher_trajectory(
-    graph: NavGraph, start_viewpoint: str, start_heading: float, goal_viewpoints: Sequence[str], max_actions: int = MAX_ACTIONS
+    graph: NavGraph,
+    start_viewpoint: str,
+    start_heading: float,
+    goal_viewpoints: Sequence[str],
+    max_actions: int = MAX_ACTIONS,
 ) -> tuple[list[list[int]], list[str]]:
     """Teacher rollout from (start, heading, elevation 0) to the nearest goal, ending with the stop.
 
@@ -103,7 +107,9 @@ def teacher_trajectory_ordered(
     max_actions: int = MAX_ACTIONS,
 ) -> tuple[list[list[int]], list[str]]:
     """Teacher rollout through ordered goal sets: one stop (a no-op) at each set, finishing at the last."""
-    return teacher_trajectories_batch({graph.scan: graph}, [graph.scan], [start_viewpoint], [start_heading], [goal_sets], max_actions)[0]
+    return teacher_trajectories_batch(
+        {graph.scan: graph}, [graph.scan], [start_viewpoint], [start_heading], [goal_sets], max_actions
+    )[0]
 
 
 def teacher_trajectories_batch(
@@ -156,7 +162,9 @@ def teacher_trajectories_batch(
     return _split_records(sim, scans, n, rec_rows, rec_actions, rec_vps)
 
 
-def _goal_array(sim: BatchSimulator, scans: Sequence[str], goal_sets: Sequence[Sequence[Sequence[str]]]) -> tuple[np.ndarray, np.ndarray]:
+def _goal_array(
+    sim: BatchSimulator, scans: Sequence[str], goal_sets: Sequence[Sequence[Sequence[str]]]
+) -> tuple[np.ndarray, np.ndarray]:
     """[B, S, G] goal viewpoint_ix (-1 padded) and the number of goal sets per episode."""
     n_sets = np.array([len(sets) for sets in goal_sets], dtype=np.intp)
     if n_sets.size and n_sets.min() < 1:

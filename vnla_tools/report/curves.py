@@ -26,13 +26,25 @@ TRAIN_LOSS_SERIES = {"train_loss": "total", "train_nav_loss": "navigation", "tra
 PREFERRED_METRICS = (TRAIN_LOSS, "success", "success_rate", "oracle", "oracle_rate", "nav_error", "loss", "asks")
 RATES = ("success", "success_rate", "oracle", "oracle_rate")  # fractions in the logs, shown in % as in the tables
 AXIS_LABELS = {
-    TRAIN_LOSS: "loss per step (training batches)", "success": "success rate (%)", "success_rate": "success rate (%)",
-    "oracle": "oracle success rate (%)", "oracle_rate": "oracle success rate (%)", "nav_error": "navigation error (m)",
-    "loss": "validation loss per step", "asks": "help requests per episode", "length": "path length (m)",
+    TRAIN_LOSS: "loss per step (training batches)",
+    "success": "success rate (%)",
+    "success_rate": "success rate (%)",
+    "oracle": "oracle success rate (%)",
+    "oracle_rate": "oracle success rate (%)",
+    "nav_error": "navigation error (m)",
+    "loss": "validation loss per step",
+    "asks": "help requests per episode",
+    "length": "path length (m)",
     "steps": "steps per episode",
 }
-PANEL_TITLES = {TRAIN_LOSS: "training loss", "success": "success rate", "oracle": "oracle success rate",
-                "nav_error": "navigation error", "loss": "validation loss", "asks": "help requests"}
+PANEL_TITLES = {
+    TRAIN_LOSS: "training loss",
+    "success": "success rate",
+    "oracle": "oracle success rate",
+    "nav_error": "navigation error",
+    "loss": "validation loss",
+    "asks": "help requests",
+}
 
 
 def parse_intermediate_scores(path: str | Path) -> dict[str, list[dict[str, Any]]]:
@@ -81,7 +93,7 @@ def curves_from_metrics_csv(path: str | Path) -> tuple[str, dict[str, dict[str, 
         for split in CURVE_SPLITS:
             prefix = split + "_"
             if column.startswith(prefix):
-                curves.setdefault(column[len(prefix):], {})[split] = [_number(r[column]) for r in rows]
+                curves.setdefault(column[len(prefix) :], {})[split] = [_number(r[column]) for r in rows]
     return "training iteration", curves, x
 
 
@@ -123,8 +135,14 @@ def plot_training_curves(
         scale = 100.0 if name in RATES else 1.0
         for k, (series, values) in enumerate(curves[name].items()):
             shown = [v * scale for v in values]
-            ax.plot(x, shown, marker="o", ms=5 if len(x) > 1 else 7, color=SERIES_COLOURS[k % len(SERIES_COLOURS)],
-                    label=series.replace("_", " "))
+            ax.plot(
+                x,
+                shown,
+                marker="o",
+                ms=5 if len(x) > 1 else 7,
+                color=SERIES_COLOURS[k % len(SERIES_COLOURS)],
+                label=series.replace("_", " "),
+            )
         ax.set_title(PANEL_TITLES.get(name, name.replace("_", " ")), fontsize=10)
         ax.set_xlabel(x_label)
         ax.set_ylabel(AXIS_LABELS.get(name, name.replace("_", " ")))
@@ -134,7 +152,7 @@ def plot_training_curves(
             ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    for ax in axes[len(names):]:
+    for ax in axes[len(names) :]:
         ax.set_visible(False)
     fig.suptitle(title if len(x) > 1 else f"{title}\n(a single validation, at {x_label} {x[0]:g})")
     fig.subplots_adjust(hspace=0.45, wspace=0.3)

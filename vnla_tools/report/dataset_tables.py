@@ -61,8 +61,15 @@ def _table(name: str, title: str, root: DataRoot, blocks: tuple[tuple[str, Path,
         for split, count, mean in read_stats(path, column):
             shown = "–" if mean is None or not math.isfinite(mean) else f"{mean:.2f}"
             rows.append([label, split_title(split), f"{count:,}", shown])
-            records.append({"dataset": label, "split": split, "data_points": count, "mean_trajectory_length": mean,
-                            "file": relative.as_posix()})
+            records.append(
+                {
+                    "dataset": label,
+                    "split": split,
+                    "data_points": count,
+                    "mean_trajectory_length": mean,
+                    "file": relative.as_posix(),
+                }
+            )
         if rows:
             sections.append((None, rows))
     if not sections:
@@ -73,9 +80,17 @@ def _table(name: str, title: str, root: DataRoot, blocks: tuple[tuple[str, Path,
 def dataset_tables(root: DataRoot) -> list[Table]:
     """Tables 4.4.1 (``dataset_stats``) and 4.4.6 (``dataset_stats_noroom``) of a data root, where it has their files."""
     tables = [
-        _table("dataset_stats", "Statistics on the original and the explicit and implicit multi-priority datasets "
-               "(Table 4.4.1).", root, TABLE_4_4_1),
-        _table("dataset_stats_noroom", "Statistics on the NoRoom datasets for explicit multi-priority tasks "
-               "(Table 4.4.6).", root, TABLE_4_4_6),
+        _table(
+            "dataset_stats",
+            "Statistics on the original and the explicit and implicit multi-priority datasets (Table 4.4.1).",
+            root,
+            TABLE_4_4_1,
+        ),
+        _table(
+            "dataset_stats_noroom",
+            "Statistics on the NoRoom datasets for explicit multi-priority tasks (Table 4.4.6).",
+            root,
+            TABLE_4_4_6,
+        ),
     ]
     return [t for t in tables if t is not None]

@@ -9,9 +9,10 @@ folder), else to the folder above ``eval/`` when it sits in ``eval/<split>/``, e
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import pandas as pd
 import pyarrow as pa

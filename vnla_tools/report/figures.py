@@ -9,8 +9,9 @@ same data gives the same bytes.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -52,8 +53,15 @@ def plot_help_histogram(series: Mapping[str, Mapping[str, Any]], path: str | Pat
         mean_asks = hist["mean_asks_per_episode"]
         asks = "n/a" if not math.isfinite(mean_asks) else f"{mean_asks:.2f}"
         label = f"{name} ({hist['n_asks']} requests, {asks} per episode)"
-        ax.bar(x + (k - (len(names) - 1) / 2) * width, values, width, label=label,
-               color=SERIES_COLOURS[k % len(SERIES_COLOURS)], edgecolor="black", linewidth=0.4)
+        ax.bar(
+            x + (k - (len(names) - 1) / 2) * width,
+            values,
+            width,
+            label=label,
+            color=SERIES_COLOURS[k % len(SERIES_COLOURS)],
+            edgecolor="black",
+            linewidth=0.4,
+        )
     ax.set_xticks(x)
     ax.set_xticklabels(HISTOGRAM_LABELS)
     ax.set_xlabel("Normalised time (bin (t - 0.1, t] labelled t; t = step / trajectory length)")
@@ -81,8 +89,16 @@ def plot_reason_breakdown(series: Mapping[str, Mapping[str, Any]], path: str | P
             share = 100.0 * counts / total if total else counts
             pct = breakdown["percent"][group]
             label = f"{group} ({0.0 if not math.isfinite(pct) else pct:.1f}%)"
-            ax.bar(x, share, 0.75, bottom=bottom, label=label, color=REASON_COLOURS.get(group, "#17becf"),
-                   edgecolor="black", linewidth=0.3)
+            ax.bar(
+                x,
+                share,
+                0.75,
+                bottom=bottom,
+                label=label,
+                color=REASON_COLOURS.get(group, "#17becf"),
+                edgecolor="black",
+                linewidth=0.3,
+            )
             bottom += share
         top = max(top, float(bottom.max()) * 1.15)
         ax.set_xticks(x)
@@ -90,8 +106,14 @@ def plot_reason_breakdown(series: Mapping[str, Mapping[str, Any]], path: str | P
         ax.set_xlabel("Normalised time")
         ax.set_title(f"{name}: {total} requests with a recorded reason", fontsize=10)
         ax.grid(axis="y", alpha=0.3)
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8,
-                  title="asking reason (share of the series' requests)", title_fontsize=8)
+        ax.legend(
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.14),
+            ncol=3,
+            fontsize=8,
+            title="asking reason (share of the series' requests)",
+            title_fontsize=8,
+        )
     axes[0].set_ylabel("Help requests (% of the series' requests)")
     axes[0].set_ylim(0, top)
     fig.suptitle(title)

@@ -7,8 +7,9 @@ the stop and the steps where help was requested.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -27,10 +28,37 @@ LEVEL_GAP = 0.5  # metres between sorted viewpoint heights that start a new leve
 LEVEL_MIN_SHARE = 0.1  # smaller height clusters (stairs) join the nearest level
 GOAL_COLOURS = ("#e6ab02", "#e7298a", "#1b9e77", "#7570b3", "#66a61e")
 ROOM_CMAP = (
-    "#8dd3c7", "#ffffb3", "#bebada", "#fb8072", "#80b1d3", "#fdb462", "#b3de69", "#fccde5", "#d9d9d9",
-    "#bc80bd", "#ccebc5", "#ffed6f", "#a6cee3", "#b2df8a", "#fb9a99", "#fdbf6f", "#cab2d6", "#ffff99",
-    "#1f78b4", "#33a02c", "#e31a1c", "#ff7f00", "#6a3d9a", "#b15928", "#66c2a5", "#fc8d62", "#8da0cb",
-    "#e78ac3", "#a6d854", "#ffd92f", "#e5c494",
+    "#8dd3c7",
+    "#ffffb3",
+    "#bebada",
+    "#fb8072",
+    "#80b1d3",
+    "#fdb462",
+    "#b3de69",
+    "#fccde5",
+    "#d9d9d9",
+    "#bc80bd",
+    "#ccebc5",
+    "#ffed6f",
+    "#a6cee3",
+    "#b2df8a",
+    "#fb9a99",
+    "#fdbf6f",
+    "#cab2d6",
+    "#ffff99",
+    "#1f78b4",
+    "#33a02c",
+    "#e31a1c",
+    "#ff7f00",
+    "#6a3d9a",
+    "#b15928",
+    "#66c2a5",
+    "#fc8d62",
+    "#8da0cb",
+    "#e78ac3",
+    "#a6d854",
+    "#ffd92f",
+    "#e5c494",
 )
 
 
@@ -130,25 +158,53 @@ def plot_episode_map(
         crossing = graph.edges[levels[graph.edges[:, 0]] != levels[graph.edges[:, 1]]]
         stairs = sorted({int(i) for i in crossing.ravel() if i in on})
         if stairs:
-            ax.scatter(xy[stairs, 0], xy[stairs, 1], marker="s", s=110, facecolors="none", edgecolors="black",
-                       linewidths=1.0, linestyle=":", zorder=2)
+            ax.scatter(
+                xy[stairs, 0],
+                xy[stairs, 1],
+                marker="s",
+                s=110,
+                facecolors="none",
+                edgecolors="black",
+                linewidths=1.0,
+                linestyle=":",
+                zorder=2,
+            )
         colours = [letter_colour.get(rooms.get(graph.ids[i], ""), "#eeeeee") for i in here]
         ax.scatter(xy[here, 0], xy[here, 1], s=34, c=colours, edgecolors="#555555", linewidths=0.5, zorder=2)
 
         ref = [(xy[a], xy[b]) for a, b in zip(reference, reference[1:]) if a in on and b in on]
-        ax.add_collection(LineCollection(ref, colors="#2ca02c", linewidths=7, alpha=0.35, zorder=3,
-                                         capstyle="round"))
+        ax.add_collection(LineCollection(ref, colors="#2ca02c", linewidths=7, alpha=0.35, zorder=3, capstyle="round"))
         ax.add_collection(LineCollection(ref, colors="#1a7a1a", linewidths=1.4, linestyles="--", zorder=3))
         seg = np.array([(a, b) for a, b in zip(agent, agent[1:]) if a in on and b in on], dtype=np.int64)
         if seg.size:
             start, delta = xy[seg[:, 0]], xy[seg[:, 1]] - xy[seg[:, 0]]
-            ax.quiver(start[:, 0], start[:, 1], delta[:, 0], delta[:, 1], angles="xy", scale_units="xy",
-                      scale=1, color="#1f4e9c", width=0.006, headwidth=4, headlength=5, zorder=4)
+            ax.quiver(
+                start[:, 0],
+                start[:, 1],
+                delta[:, 0],
+                delta[:, 1],
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                color="#1f4e9c",
+                width=0.006,
+                headwidth=4,
+                headlength=5,
+                zorder=4,
+            )
         for k, subtask in enumerate(goals):
             g = [i for i in subtask if i in on]
             if g:
-                ax.scatter(xy[g, 0], xy[g, 1], marker="*", s=330, c=GOAL_COLOURS[k % len(GOAL_COLOURS)],
-                           edgecolors="black", linewidths=0.8, zorder=5)
+                ax.scatter(
+                    xy[g, 0],
+                    xy[g, 1],
+                    marker="*",
+                    s=330,
+                    c=GOAL_COLOURS[k % len(GOAL_COLOURS)],
+                    edgecolors="black",
+                    linewidths=0.8,
+                    zorder=5,
+                )
         a = [i for i in asks if i in on]
         if a:
             ax.scatter(xy[a, 0], xy[a, 1], s=190, facecolors="none", edgecolors="#d62728", linewidths=2.0, zorder=6)
@@ -171,19 +227,41 @@ def plot_episode_map(
         Line2D([], [], ls="", marker="s", ms=10, mfc="none", mec="black", label="edge to another level"),
         Line2D([], [], ls="", marker="^", ms=10, mfc="white", mec="black", label="start"),
         Line2D([], [], ls="", marker="X", ms=10, color="black", label="agent stop"),
-        Line2D([], [], ls="", marker="o", ms=11, mfc="none", mec="#d62728", mew=2,
-               label=f"help requested ({len(episode['ask_steps'])} steps)"),
+        Line2D(
+            [],
+            [],
+            ls="",
+            marker="o",
+            ms=11,
+            mfc="none",
+            mec="#d62728",
+            mew=2,
+            label=f"help requested ({len(episode['ask_steps'])} steps)",
+        ),
     ]
     for k in range(len(goals)):
         which = "goal" if len(goals) == 1 else f"goal of subtask {k + 1}"
-        handles.append(Line2D([], [], ls="", marker="*", ms=15, color=GOAL_COLOURS[k % len(GOAL_COLOURS)],
-                              mec="black", label=which))
+        handles.append(
+            Line2D(
+                [], [], ls="", marker="*", ms=15, color=GOAL_COLOURS[k % len(GOAL_COLOURS)], mec="black", label=which
+            )
+        )
     first = fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.0, 0.93), fontsize=8, title="episode")
-    room_handles = [Line2D([], [], ls="", marker="o", ms=8, color=letter_colour[c], mec="#555555",
-                           label=f"{c}: {names.get(c, '?')}") for c in letters]
+    room_handles = [
+        Line2D(
+            [], [], ls="", marker="o", ms=8, color=letter_colour[c], mec="#555555", label=f"{c}: {names.get(c, '?')}"
+        )
+        for c in letters
+    ]
     if room_handles:
-        fig.legend(handles=room_handles, loc="lower left", bbox_to_anchor=(1.0, 0.02), fontsize=7,
-                   title="room type", ncol=1 if len(room_handles) <= 14 else 2)
+        fig.legend(
+            handles=room_handles,
+            loc="lower left",
+            bbox_to_anchor=(1.0, 0.02),
+            fontsize=7,
+            title="room type",
+            ncol=1 if len(room_handles) <= 14 else 2,
+        )
     fig.add_artist(first)
     fig.suptitle(title, fontsize=11)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.88, bottom=0.1, wspace=0.18)

@@ -13,8 +13,9 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from vnla_tools.errors import DataError
 
@@ -129,7 +130,9 @@ def check_cells(cells: str) -> None:
         raise DataError(f"cells '{cells}' is not one of {', '.join(CELLS)}", field="cells")
 
 
-def _cell(summary: Mapping[str, Any], key: str, unit: str, cells: str = "std") -> tuple[str, float | None, float | None]:
+def _cell(
+    summary: Mapping[str, Any], key: str, unit: str, cells: str = "std"
+) -> tuple[str, float | None, float | None]:
     """(printed cell, mean, std); the printed spread follows ``cells``."""
     mean = summary.get("mean", {}).get(key)
     std = summary.get("std", {}).get(key)
@@ -172,7 +175,9 @@ def original_table(
     return Table(name, title, header, sections, records)
 
 
-def mp_table(name: str, label: str, task_type: str, by_split: Mapping[str, Mapping[str, Any]], cells: str = "std") -> Table:
+def mp_table(
+    name: str, label: str, task_type: str, by_split: Mapping[str, Mapping[str, Any]], cells: str = "std"
+) -> Table:
     """Tables 4.4.4/4.4.5/4.4.7: metric rows, one column per split."""
     check_cells(cells)
     rows_spec = MP_ROWS[task_type]
@@ -183,9 +188,16 @@ def mp_table(name: str, label: str, task_type: str, by_split: Mapping[str, Mappi
         for split in splits:
             text, mean, std = _cell(by_split[split], key, unit, cells)
             row.append(text)
-            records.append({"metric": key, "split": split, "mean": mean, "std": std,
-                            "sem195": by_split[split].get("sem195", {}).get(key),
-                            "seeds": len(by_split[split].get("seeds", []))})
+            records.append(
+                {
+                    "metric": key,
+                    "split": split,
+                    "mean": mean,
+                    "std": std,
+                    "sem195": by_split[split].get("sem195", {}).get(key),
+                    "seeds": len(by_split[split].get("seeds", [])),
+                }
+            )
         rows.append(row)
     header = ["Metric"] + [split_title(s) for s in splits]
     title = f"Results for {label} performing {TASK_TITLES[task_type]}."
@@ -210,8 +222,18 @@ def to_markdown(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
-_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
 
 
 def latex_escape(text: str) -> str:

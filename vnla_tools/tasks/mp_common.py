@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import random
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence, TypeVar
+from typing import TypeVar
 
 import numpy as np
 
@@ -119,7 +120,11 @@ def group_houses(items: Sequence[dict], graphs: dict[str, NavGraph], source: Pat
             raise DataError(f"item {position}: expected an object with a string scan", path=source, field="scan")
         graph = graphs.get(scan)
         if graph is None:
-            raise DataError(f"item {position}: unknown scan '{scan}' (no connectivity graph in the data root)", path=source, field="scan")
+            raise DataError(
+                f"item {position}: unknown scan '{scan}' (no connectivity graph in the data root)",
+                path=source,
+                field="scan",
+            )
         house = houses.setdefault(scan, House(scan, graph, []))
         house.items.append(source_item(raw, position, graph, source))
     return list(houses.values())
@@ -138,7 +143,9 @@ class Window:
         return (counted >= self.lo) & (counted <= self.hi) & (np.asarray(lengths) < INCOMPLETE)
 
 
-def window_for(generator: str, n_subtasks: int, counts_final_stop: bool | None, bounds: tuple[int, int] | None) -> Window:
+def window_for(
+    generator: str, n_subtasks: int, counts_final_stop: bool | None, bounds: tuple[int, int] | None
+) -> Window:
     """The action window of a generator.
 
     Bounds: ``(5 * N, 25 * N)`` for N subtasks, i.e. 10..50 for two (VNLA's 25 actions per subtask
@@ -170,7 +177,9 @@ class HouseContext:
         self._paths: dict[tuple[int, int], list[str]] = {}
         self._legs: dict[tuple[int, int], tuple[list[list[int]], int]] = {}
 
-    def chain(self, starts: np.ndarray, states: np.ndarray, goals: np.ndarray, check_paths: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def chain(
+        self, starts: np.ndarray, states: np.ndarray, goals: np.ndarray, check_paths: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Path check and teacher length of ordered single-goal legs, for many combinations at once.
 
         ``starts``/``states`` [m] start viewpoints and states, ``goals`` [m, L] one goal per leg.

@@ -13,12 +13,22 @@ from __future__ import annotations
 
 import itertools
 import random
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
-from vnla_tools.tasks.mp_common import CODE_REASON, REASON_CODE, WINDOW, House, HouseContext, HouseOutcome, SourceItem, Window
+from vnla_tools.tasks.mp_common import (
+    CODE_REASON,
+    REASON_CODE,
+    WINDOW,
+    House,
+    HouseContext,
+    HouseOutcome,
+    SourceItem,
+    Window,
+)
 from vnla_tools.tasks.mp_legs import start_states
 
 PAIRINGS = ("lexicographic", "shuffled")
@@ -96,7 +106,10 @@ def _combinations(items: list[SourceItem], cands: np.ndarray) -> tuple[np.ndarra
         lists = [items[i].goals for i in cands[row, k]]
         counts = np.array([len(g) for g in lists], dtype=np.int64)
         row = np.repeat(row, counts)
-        goals = np.concatenate([np.repeat(goals, counts, axis=0), np.fromiter(itertools.chain.from_iterable(lists), np.int64)[:, None]], axis=1)
+        goals = np.concatenate(
+            [np.repeat(goals, counts, axis=0), np.fromiter(itertools.chain.from_iterable(lists), np.int64)[:, None]],
+            axis=1,
+        )
     return row, goals
 
 

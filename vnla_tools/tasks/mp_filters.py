@@ -12,15 +12,15 @@ violation is reported, located by file and task.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from vnla_tools.errors import DataError
-from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import DataRoot
+from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.tasks import parse_task_json
 from vnla_tools.nav.teacher import teacher_trajectories_batch
 from vnla_tools.tasks.mp_common import Window, window_for
@@ -43,7 +43,9 @@ def folder_settings(folder: Path) -> tuple[str, int, Window]:
         raise DataError("cannot tell the multi-priority type of this folder (explicit, implicit, noroom)", path=folder)
     n_subtasks = int(options.get("n_subtasks", count or 2))
     bounds = options.get("window")
-    window = window_for(task_type, n_subtasks, options.get("window_counts_final_stop"), tuple(bounds) if bounds else None)
+    window = window_for(
+        task_type, n_subtasks, options.get("window_counts_final_stop"), tuple(bounds) if bounds else None
+    )
     return task_type, n_subtasks, window
 
 
@@ -63,8 +65,15 @@ def task_episodes(task: dict, task_type: str, n_subtasks: int) -> list[list[list
     return sets
 
 
-def task_violations(task: dict, task_type: str, n_subtasks: int, graph: NavGraph, hops: np.ndarray,
-                    rollouts: list[list[list[int]]], window: Window) -> list[str]:
+def task_violations(
+    task: dict,
+    task_type: str,
+    n_subtasks: int,
+    graph: NavGraph,
+    hops: np.ndarray,
+    rollouts: list[list[list[int]]],
+    window: Window,
+) -> list[str]:
     """Every filter the task breaks, given the teacher's rollouts of :func:`task_episodes`."""
     start = graph.index[task["start_viewpoint"]]
     goals = [[graph.index[vp] for vp in g] for g in goal_lists(task, n_subtasks)]
@@ -81,7 +90,11 @@ def task_violations(task: dict, task_type: str, n_subtasks: int, graph: NavGraph
                 out.append(f"combination {c}: no path to the goal of subtask {k + 1}")
                 break
             if count < 2:
-                which = "start adjacent to a first goal (filter 1)" if k == 0 else f"goal of subtask {k} adjacent to a goal of subtask {k + 1} (filter 2)"
+                which = (
+                    "start adjacent to a first goal (filter 1)"
+                    if k == 0
+                    else f"goal of subtask {k} adjacent to a goal of subtask {k + 1} (filter 2)"
+                )
                 out.append(f"combination {c}: {which}: shortest path has {count + 1} node(s)")
             path += graph.path_indices(prev, goal)[1:]
             prev = goal
@@ -90,10 +103,14 @@ def task_violations(task: dict, task_type: str, n_subtasks: int, graph: NavGraph
             if c < len(paths) and paths[c] != [graph.ids[v] for v in path]:
                 out.append(f"combination {c}: stored path differs from the shortest paths through the goals")
             if c < len(trajectories) and trajectories[c] != actions:
-                out.append(f"combination {c}: stored trajectory differs from the teacher's ({len(trajectories[c])} vs {len(actions)} actions)")
+                out.append(
+                    f"combination {c}: stored trajectory differs from the teacher's ({len(trajectories[c])} vs {len(actions)} actions)"
+                )
             if not window.valid(np.array([len(actions)]))[0] or sum(1 for a in actions if a == [0, 0, 0]) != n_subtasks:
-                out.append(f"combination {c}: {len(actions)} teacher actions, outside the window {window.lo}..{window.hi} "
-                           f"(filter 3, counted len - {window.offset})")
+                out.append(
+                    f"combination {c}: {len(actions)} teacher actions, outside the window {window.lo}..{window.hi} "
+                    f"(filter 3, counted len - {window.offset})"
+                )
     if task_type == "implicit" and not out:
         out += _implicit_violations(task, graph, start, goals, rollouts)
     return out
@@ -115,13 +132,16 @@ def _implicit_violations(task: dict, graph: NavGraph, start: int, goals: list[li
     if short >= long:
         out.append(f"start->near->far takes {short} actions, not fewer than start->far->near's {long} (check 5)")
     if task.get("short_path_length") != short or task.get("long_path_length") != long:
-        out.append(f"short/long_path_length {task.get('short_path_length')}/{task.get('long_path_length')} "
-                   f"differ from the teacher's {short}/{long}")
+        out.append(
+            f"short/long_path_length {task.get('short_path_length')}/{task.get('long_path_length')} "
+            f"differ from the teacher's {short}/{long}"
+        )
     return out
 
 
-def file_violations(path: Path, task_type: str, n_subtasks: int, window: Window, graphs: dict[str, NavGraph],
-                    root: DataRoot) -> list[tuple[int, str]]:
+def file_violations(
+    path: Path, task_type: str, n_subtasks: int, window: Window, graphs: dict[str, NavGraph], root: DataRoot
+) -> list[tuple[int, str]]:
     """(task index, message) for every violation in one multi-priority file.
 
     Trajectories are recomputed by :func:`vnla_tools.nav.teacher.teacher_trajectories_batch` (one
@@ -156,15 +176,20 @@ def file_violations(path: Path, task_type: str, n_subtasks: int, window: Window,
         graph = graphs[scan]
         episodes = [(items[i], sets) for i, all_sets in entries for sets in all_sets]
         rollouts = teacher_trajectories_batch(
-            {scan: graph}, [scan] * len(episodes), [t["start_viewpoint"] for t, _ in episodes],
-            np.array([float(t["initial_heading"]) for t, _ in episodes]), [sets for _, sets in episodes],
+            {scan: graph},
+            [scan] * len(episodes),
+            [t["start_viewpoint"] for t, _ in episodes],
+            np.array([float(t["initial_heading"]) for t, _ in episodes]),
+            [sets for _, sets in episodes],
         )
         hops = hop_counts(graph)
         position = 0
         for i, all_sets in entries:
             mine = [actions for actions, _ in rollouts[position : position + len(all_sets)]]
             position += len(all_sets)
-            found += [(i, message) for message in task_violations(items[i], task_type, n_subtasks, graph, hops, mine, window)]
+            found += [
+                (i, message) for message in task_violations(items[i], task_type, n_subtasks, graph, hops, mine, window)
+            ]
     return sorted(found)
 
 

@@ -102,7 +102,9 @@ def on_path(next_hop: np.ndarray, starts: np.ndarray, targets: np.ndarray, probe
     return hit
 
 
-def _draw(rng, near_pool: list[int], regions: list[int], ends: dict[int, list[int]], region: int) -> tuple[int, int, int, float]:
+def _draw(
+    rng, near_pool: list[int], regions: list[int], ends: dict[int, list[int]], region: int
+) -> tuple[int, int, int, float]:
     """One candidate's draws in the spec's order; far = -1 when the far region is the start region."""
     near = rng.choice(near_pool)
     r_far = rng.choice(regions)
@@ -112,7 +114,9 @@ def _draw(rng, near_pool: list[int], regions: list[int], ends: dict[int, list[in
     return near, r_far, far, rng.random()
 
 
-def evaluate(ctx: HouseContext, starts: np.ndarray, headings: np.ndarray, nears: np.ndarray, fars: np.ndarray, window: Window):
+def evaluate(
+    ctx: HouseContext, starts: np.ndarray, headings: np.ndarray, nears: np.ndarray, fars: np.ndarray, window: Window
+):
     """(reason code, short length, long length) of implicit candidates given as source item indices."""
     items = ctx.house.items
     s = starts
@@ -132,12 +136,16 @@ def evaluate(ctx: HouseContext, starts: np.ndarray, headings: np.ndarray, nears:
     code = np.where((code == 0) & ~window.valid(short_all), REASON_CODE[WINDOW], code)
     todo = np.flatnonzero(code == 0)
     long_all = np.zeros(m, dtype=np.int64)
-    _, long_all[todo] = ctx.chain(s[todo], states[todo], np.stack([far_goal[todo], near_goal[todo]], axis=1), check_paths=False)
+    _, long_all[todo] = ctx.chain(
+        s[todo], states[todo], np.stack([far_goal[todo], near_goal[todo]], axis=1), check_paths=False
+    )
     code = np.where((code == 0) & (short_all >= long_all), REASON_CODE[NOT_SHORTER], code)
     return code, short_all, long_all
 
 
-def implicit_task(ctx: HouseContext, start_item: int, near: int, far: int, u: float, short: int, long: int, region: int, name: str) -> dict:
+def implicit_task(
+    ctx: HouseContext, start_item: int, near: int, far: int, u: float, short: int, long: int, region: int, name: str
+) -> dict:
     """The task of a valid candidate (no ``instr_id``)."""
     graph, items = ctx.graph, ctx.house.items
     s, n, f = items[start_item], items[near], items[far]
@@ -232,7 +240,9 @@ class _Lookahead:
     item when dedupe makes its loop run longer.
     """
 
-    def __init__(self, ctx: HouseContext, region_of, ends, regions, params: ImplicitParams, seed: int, scope: str) -> None:
+    def __init__(
+        self, ctx: HouseContext, region_of, ends, regions, params: ImplicitParams, seed: int, scope: str
+    ) -> None:
         self.ctx, self.region_of, self.ends, self.regions = ctx, region_of, ends, regions
         self.params, self.seed, self.scope = params, seed, scope
         self.rngs: dict[int, object] = {}

@@ -112,7 +112,11 @@ class HouseLegs:
             acts = next_actions(sim, np.repeat(pg, NUM_VIEWS)[:, None])
             sim.make_actions(acts)
             nxt = sim.viewpoint_ix.astype(np.int64) * NUM_VIEWS + sim.view_index
-            self._pairs = (pair_index, acts.reshape(len(pv), NUM_VIEWS, 3).astype(np.int8), nxt.reshape(len(pv), NUM_VIEWS))
+            self._pairs = (
+                pair_index,
+                acts.reshape(len(pv), NUM_VIEWS, 3).astype(np.int8),
+                nxt.reshape(len(pv), NUM_VIEWS),
+            )
         return self._pairs
 
     def _build(self, slot: int) -> None:

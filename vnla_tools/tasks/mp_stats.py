@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 from vnla_tools.tasks.mp_common import REASONS, House, HouseOutcome
 
@@ -124,12 +124,17 @@ def stats_table(rows: Sequence[dict]) -> str:
     lines = [f"{'type':<18} {'split':<12} {'data points':>12} {'mean traj len (actions)':>24}"]
     for row in rows:
         mean = row.get("mean_trajectory_length")
-        lines.append(f"{row['type']:<18} {row['split']:<12} {row['data_points']:>12,} {'' if mean is None else f'{mean:.2f}':>24}")
+        lines.append(
+            f"{row['type']:<18} {row['split']:<12} {row['data_points']:>12,} {'' if mean is None else f'{mean:.2f}':>24}"
+        )
     seen = set()
     for row in rows:
         if "unit" not in row or row["unit"] in seen:
             continue
         seen.add(row["unit"])
-        parts = [f"{c[len('removed_'):]}={row[c]:,}" for c in COLUMNS if c.startswith("removed_") and row.get(c)]
-        lines.append(f"{row['unit']}: {row['candidates']:,} candidates, {row['valid']:,} valid; removed: " + (", ".join(parts) or "none"))
+        parts = [f"{c[len('removed_') :]}={row[c]:,}" for c in COLUMNS if c.startswith("removed_") and row.get(c)]
+        lines.append(
+            f"{row['unit']}: {row['candidates']:,} candidates, {row['valid']:,} valid; removed: "
+            + (", ".join(parts) or "none")
+        )
     return "\n".join(lines)

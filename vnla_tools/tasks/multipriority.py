@@ -14,10 +14,11 @@ import hashlib
 import io
 import multiprocessing
 import sys
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import IO, Callable, Iterator, Sequence
+from typing import IO
 
 from tqdm import tqdm
 
@@ -27,11 +28,17 @@ from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.outputs import check_output_dir
-from vnla_tools.io.tasks import check_viewpoints, detect_task_format, parse_task_json, resolve_task_file, schema_problems
+from vnla_tools.io.task_writer import TaskEncoder, item_text, write_task_texts
+from vnla_tools.io.tasks import (
+    check_viewpoints,
+    detect_task_format,
+    parse_task_json,
+    resolve_task_file,
+    schema_problems,
+)
 from vnla_tools.tasks.mp_common import House, HouseOutcome, group_houses, shuffled, window_for
 from vnla_tools.tasks.mp_explicit import PAIRINGS, ExplicitParams, explicit_house, explicit_tasks
 from vnla_tools.tasks.mp_implicit import ImplicitParams, implicit_house, implicit_tasks
-from vnla_tools.io.task_writer import TaskEncoder, item_text, write_task_texts
 from vnla_tools.tasks.mp_stats import SplitSummary, UnitStats, source_row, stats_csv, stats_rows
 
 MP_TYPES = ("explicit", "implicit", "noroom")
@@ -67,7 +74,9 @@ class MpOptions:
         if self.n_subtasks != 2 and self.task_type == "implicit":
             raise DataError("implicit tasks have exactly 2 subtasks (near and far)", field="subtasks")
         if self.pairing not in PAIRINGS:
-            raise DataError(f"unknown pairing '{self.pairing}' (expected one of {', '.join(PAIRINGS)})", field="pairing")
+            raise DataError(
+                f"unknown pairing '{self.pairing}' (expected one of {', '.join(PAIRINGS)})", field="pairing"
+            )
         if self.implicit_seen not in SEEN_MODES:
             raise DataError(f"unknown implicit-seen mode '{self.implicit_seen}'", field="implicit_seen")
         if self.cap < 1 or self.eval_size < 1 or self.workers < 1:
@@ -150,14 +159,18 @@ def load_source(path: Path, kind: str) -> list[dict]:
     except DataError as exc:
         raise DataError(exc.message, path=path) from None
     if found != "original":
-        raise DataError(f"is a {found} task file; gen-mp needs an original {kind} file (docs/reference/formats.md §4)", path=path)
+        raise DataError(
+            f"is a {found} task file; gen-mp needs an original {kind} file (docs/reference/formats.md §4)", path=path
+        )
     problems = schema_problems(items, "original", limit=1)
     if problems:
         raise problems[0].error(path)
     return items
 
 
-def load_graphs_for(root: DataRoot, items: Sequence[dict], source: Path, graphs: dict[str, NavGraph]) -> dict[str, NavGraph]:
+def load_graphs_for(
+    root: DataRoot, items: Sequence[dict], source: Path, graphs: dict[str, NavGraph]
+) -> dict[str, NavGraph]:
     """Add to ``graphs`` the scans the items use; an unknown scan names the first item that uses it."""
     for position, item in enumerate(items):
         scan = item["scan"]
@@ -165,7 +178,9 @@ def load_graphs_for(root: DataRoot, items: Sequence[dict], source: Path, graphs:
             continue
         path = root.connectivity_file(scan)
         if not path.exists():
-            raise DataError(f"item {position}: unknown scan '{scan}' (no {path.name} in the data root)", path=source, field="scan")
+            raise DataError(
+                f"item {position}: unknown scan '{scan}' (no {path.name} in the data root)", path=source, field="scan"
+            )
         graphs[scan] = parse_connectivity(path, scan)
     return graphs
 
@@ -211,11 +226,14 @@ def _run(function: Callable, jobs: list, options: MpOptions, desc: str, progress
 
 def run_houses(houses: list[House], options: MpOptions, scope: str, progress: bool = False) -> list[HouseOutcome]:
     """Valid candidates of every house, in house order (the result does not depend on ``workers``)."""
-    return _run(_house_job, [(house, options, scope) for house in houses], options, f"gen-mp {options.folder} {scope}", progress)
+    return _run(
+        _house_job, [(house, options, scope) for house in houses], options, f"gen-mp {options.folder} {scope}", progress
+    )
 
 
-def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, options: MpOptions,
-             progress: bool = False) -> dict[str, list[tuple[str, list[int], str]]]:
+def cut_unit(
+    houses: list[House], outcomes: list[HouseOutcome], unit: Unit, options: MpOptions, progress: bool = False
+) -> dict[str, list[tuple[str, list[int], str]]]:
     """Shuffle every valid candidate of a unit, cut the output slices and build only their tasks.
 
     Returns, per output split in file order, (task text, trajectory lengths, scan) of each task.
@@ -229,7 +247,11 @@ def cut_unit(houses: list[House], outcomes: list[HouseOutcome], unit: Unit, opti
     keys = sorted(wanted)
     jobs = [(houses[h], options, [outcomes[h].records[r] for r in wanted[h]]) for h in keys]
     built = _run(_materialise_job, jobs, options, f"gen-mp {options.folder} {unit.name} tasks", progress)
-    task_of = {(h, r): (text, lengths, houses[h].scan) for h, tasks in zip(keys, built) for r, (text, lengths) in zip(wanted[h], tasks)}
+    task_of = {
+        (h, r): (text, lengths, houses[h].scan)
+        for h, tasks in zip(keys, built)
+        for r, (text, lengths) in zip(wanted[h], tasks)
+    }
     del built
     return {split: [task_of.pop(key) for key in chosen] for split, chosen in slices.items()}
 
@@ -251,8 +273,14 @@ def _task_handle(path: Path, compress: bool) -> Iterator[IO[str]]:
                 yield text
 
 
-def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: Callable[[str], None] | None = None,
-                out: str | Path | None = None, sources: DataRoot | None = None) -> MpResult:
+def generate_mp(
+    root: DataRoot,
+    options: MpOptions,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+    out: str | Path | None = None,
+    sources: DataRoot | None = None,
+) -> MpResult:
     """Generate and write one multi-priority dataset folder; see the module docstring.
 
     ``out`` is the output folder (default ``<root>/mp/<type>[_<N>]``); ``sources`` is the folder laid
@@ -294,13 +322,17 @@ def generate_mp(root: DataRoot, options: MpOptions, progress: bool = True, log: 
             for split, built in per_split.items():
                 with _task_handle(temp_of[output_name(options, split)], options.compress) as handle:
                     counts[split] = write_task_texts(handle, (text for text, _, _ in built))
-                summaries[split] = SplitSummary(len(built), [n for _, lengths, _ in built for n in lengths], {scan for _, _, scan in built})
+                summaries[split] = SplitSummary(
+                    len(built), [n for _, lengths, _ in built for n in lengths], {scan for _, _, scan in built}
+                )
                 if split != "train" and len(built) < options.eval_size:
                     notes.append(f"{split}: only {len(built)} valid tasks for an eval size of {options.eval_size}")
             del per_split
             rows += stats_rows(UnitStats(unit.name, options.folder, houses, outcomes, valid), summaries)
             if log:
-                log(f"{unit.name}: {valid} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses")
+                log(
+                    f"{unit.name}: {valid} valid tasks from {sum(o.candidates for o in outcomes)} candidates in {len(houses)} houses"
+                )
         manifest = {
             "tool": "vnla gen-mp",
             "version": __version__,

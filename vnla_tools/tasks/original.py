@@ -28,10 +28,10 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
 
 import numpy as np
 import pandas as pd
@@ -41,9 +41,9 @@ from vnla_tools.camera import HEADING_COUNT, HEADING_INCREMENT
 from vnla_tools.errors import DataError
 from vnla_tools.io.atomic import atomic_outputs, dumps_json
 from vnla_tools.io.connectivity import NavGraph, parse_connectivity
-from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.dataroot import TASK_SPLITS, DataRoot
 from vnla_tools.io.house import read_house
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.nav.sim import BatchSimulator
 from vnla_tools.nav.teacher import next_actions
 from vnla_tools.tasks.goals import KINDS, HouseLayout, Target, house_layout, house_targets
@@ -123,7 +123,7 @@ def house_seed(seed: int, kind: str, scan: str) -> np.random.SeedSequence:
     if seed < 0:
         raise DataError(f"seed must be a non-negative integer, got {seed}", field="seed")
     digest = hashlib.sha256(f"{kind}/{scan}".encode()).digest()
-    return np.random.SeedSequence([seed, *(int.from_bytes(digest[i: i + 4], "little") for i in range(0, 16, 4))])
+    return np.random.SeedSequence([seed, *(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))])
 
 
 def path_edges(graph: NavGraph) -> np.ndarray:
@@ -143,7 +143,9 @@ def path_edges(graph: NavGraph) -> np.ndarray:
     return edges
 
 
-def _start_candidates(layout: HouseLayout, graph: NavGraph, edges: np.ndarray, target: Target, rules: TaskRules) -> np.ndarray:
+def _start_candidates(
+    layout: HouseLayout, graph: NavGraph, edges: np.ndarray, target: Target, rules: TaskRules
+) -> np.ndarray:
     """Viewpoint indices that may start a task for ``target`` (module docstring, step 2)."""
     to_goals = edges[:, target.goals]
     ok = layout.eligible & np.isfinite(graph.distances[:, target.goals]).all(axis=1)
@@ -247,10 +249,19 @@ def _generate_kind(
         position = 0
         while position < len(order) and filler.remaining > 0:
             size = max(chunk_floor, 2 * filler.remaining)
-            chunk, chunk_steps = order[position: position + size], steps[position: position + size]
+            chunk, chunk_steps = order[position : position + size], steps[position : position + size]
             position += size
-            _fill_chunk(job.rules, layout, graph, sim, targets, filler, pair_target_arr[chunk],
-                        pair_start_arr[chunk], chunk_steps)
+            _fill_chunk(
+                job.rules,
+                layout,
+                graph,
+                sim,
+                targets,
+                filler,
+                pair_target_arr[chunk],
+                pair_start_arr[chunk],
+                chunk_steps,
+            )
         if filler.remaining <= 0:
             break
     return HouseResult(job.scan, kind, filler.items, len(targets), filler.remaining > 0, sha)
@@ -311,8 +322,11 @@ def _fill_chunk(
         target = targets[t]
         episodes = range(first[c], first[c] + goal_counts[c])
         pairs = {(s, int(g)) for g in target.goals}
-        filler.offer(pairs, lambda: _item(layout, graph, target, s, h,  # noqa: B023 - offer() calls it at once
-                                          [actions[e, : lengths[e]].tolist() for e in episodes]))  # noqa: B023
+
+        def make_item(target: Target = target, s: int = s, h: int = h, episodes: range = episodes) -> dict:
+            return _item(layout, graph, target, s, h, [actions[e, : lengths[e]].tolist() for e in episodes])
+
+        filler.offer(pairs, make_item)
 
 
 def house_jobs(
@@ -393,7 +407,9 @@ def kind_files(root: DataRoot, kind: str) -> dict[str, Path]:
     return files
 
 
-def _manifest(kind: str, seed: int, tasks_per_house: dict[str, int], rules: TaskRules, results: list[HouseResult]) -> dict:
+def _manifest(
+    kind: str, seed: int, tasks_per_house: dict[str, int], rules: TaskRules, results: list[HouseResult]
+) -> dict:
     from vnla_tools import __version__
 
     return {
@@ -477,8 +493,9 @@ def parse_sizes(text: str | None, scale: float = DEFAULT_SCALE) -> dict[str, int
         split, sep, value = part.partition("=")
         split = split.strip()
         if not sep or split not in sizes:
-            raise DataError(f"bad size '{part}': expected SPLIT=N with SPLIT one of {', '.join(TASK_SPLITS)}",
-                            field="sizes")
+            raise DataError(
+                f"bad size '{part}': expected SPLIT=N with SPLIT one of {', '.join(TASK_SPLITS)}", field="sizes"
+            )
         try:
             sizes[split] = int(value)
         except ValueError:

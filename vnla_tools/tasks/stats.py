@@ -6,7 +6,7 @@ teacher actions including the final stop (docs/reference/datasets.md §1).
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd

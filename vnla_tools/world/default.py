@@ -37,7 +37,9 @@ def ensure_default_world(cache_dir: Path, announce: bool = True) -> Path:
     if (target / "world_manifest.json").exists():
         return target
     if announce:
-        print(f"vnla: generating the embedded default world ({DEFAULT_HOUSES} houses) into {target} ...", file=sys.stderr)
+        print(
+            f"vnla: generating the embedded default world ({DEFAULT_HOUSES} houses) into {target} ...", file=sys.stderr
+        )
     start = time.perf_counter()
     staging = target.with_name(f"{target.name}.{os.getpid()}.partial")
     make_world(staging, houses=DEFAULT_HOUSES, seed=DEFAULT_SEED, feature_dim=DEFAULT_FEATURE_DIM, overwrite=True)

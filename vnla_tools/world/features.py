@@ -53,7 +53,9 @@ def view_contents(layout: Layout, viewpoints: Viewpoints, objects: Objects, lett
     n, m = viewpoints.count, objects.count
     rooms = np.repeat(letter_index[viewpoints.region].astype(np.uint8), NUM_VIEWS)
     if m == 0:
-        return ViewContents(np.zeros(n * NUM_VIEWS + 1, np.int64), np.zeros(0, np.uint16), np.zeros(0, np.float32), rooms)
+        return ViewContents(
+            np.zeros(n * NUM_VIEWS + 1, np.int64), np.zeros(0, np.uint16), np.zeros(0, np.float32), rooms
+        )
     forward, right, up = view_axes()
     delta_all = objects.centre[None, :, :] - viewpoints.positions[:, None, :]  # [n, m, 3]
     dist_all = np.linalg.norm(delta_all, axis=2)

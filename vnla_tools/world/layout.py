@@ -55,7 +55,9 @@ def _draw_program(rng: np.random.Generator, program: LevelProgram, priors: World
     total = sum(_mean_area(priors, letter) for letter in letters)
     counts = {letter: letters.count(letter) for letter in program.optional_letters}
     while total < area:
-        room_cap = np.array([counts[letter] < cap for letter, cap in zip(program.optional_letters, program.optional_max)])
+        room_cap = np.array(
+            [counts[letter] < cap for letter, cap in zip(program.optional_letters, program.optional_max)]
+        )
         weights = program.optional_weights * room_cap
         if weights.sum() <= 0:
             break
@@ -211,7 +213,9 @@ def _door_geometry(
     wide = wide and width >= 2 * door_width
     if not wide:
         width = min(door_width, room)
-    centre = rng.uniform(lo + DOOR_MARGIN_M + width / 2, max(hi - DOOR_MARGIN_M - width / 2, lo + DOOR_MARGIN_M + width / 2))
+    centre = rng.uniform(
+        lo + DOOR_MARGIN_M + width / 2, max(hi - DOOR_MARGIN_M - width / 2, lo + DOOR_MARGIN_M + width / 2)
+    )
     a, b = centre - width / 2, centre + width / 2
     if axis == 0:
         return np.array([[coord, a], [coord, b]]), wide
@@ -251,9 +255,9 @@ def make_layout(rng: np.random.Generator, priors: WorldPriors, max_tries: int = 
 def _try_layout(rng: np.random.Generator, priors: WorldPriors) -> Layout | None:
     house = priors.house
     kinds = _level_kinds(rng, priors)
-    total_area = float(np.clip(
-        house["area_median_m2"] * np.exp(house["area_sigma"] * rng.standard_normal()), *house["area_range_m2"]
-    ))
+    total_area = float(
+        np.clip(house["area_median_m2"] * np.exp(house["area_sigma"] * rng.standard_normal()), *house["area_range_m2"])
+    )
     multi = len(kinds) > 1
     strip = multi or rng.uniform() < house["corridor_probability_single_level"]
     programs = []
@@ -297,7 +301,9 @@ def _try_layout(rng: np.random.Generator, priors: WorldPriors) -> Layout | None:
     boxes = np.array(boxes_all) + np.tile(origin, 2)
     room_level = np.array(levels_all, dtype=np.int64)
     walls = _shared_walls(boxes, room_level)
-    if not _connected(len(letters_all), [(w[0], w[1]) for w in walls] + [(a, b) for a, b in zip(stairs_rooms, stairs_rooms[1:])]):
+    if not _connected(
+        len(letters_all), [(w[0], w[1]) for w in walls] + [(a, b) for a, b in zip(stairs_rooms, stairs_rooms[1:])]
+    ):
         return None
     doors = _choose_doors(rng, letters_all, walls, priors, len(letters_all))
     segments, wide_flags, pairs = [], [], []

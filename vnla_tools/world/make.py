@@ -14,19 +14,19 @@ import hashlib
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from vnla_tools import __version__
 from vnla_tools.camera import NUM_VIEWS
 from vnla_tools.errors import DataError
-from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.atomic import make_dirs, remove_empty_dirs, write_json, write_text
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.features import REAL_DIM, SYNTHETIC_DIR, write_synthetic_store
 from vnla_tools.io.house import write_house
+from vnla_tools.io.outputs import check_output_dir
 from vnla_tools.io.panorama_regions import write_panorama_to_region
 from vnla_tools.world.export import connectivity_json, house_tables, image_ids, scan_names
 from vnla_tools.world.features import view_contents
@@ -104,7 +104,9 @@ def make_world(
         for h, scan in enumerate(names):
             vps = viewpoints[h]
             ids = image_ids(np.random.default_rng([seed, _IDS, h]), vps.count)
-            write_text(root.connectivity_file(scan), connectivity_json(np.random.default_rng([seed, _POSES, h]), ids, vps))
+            write_text(
+                root.connectivity_file(scan), connectivity_json(np.random.default_rng([seed, _POSES, h]), ids, vps)
+            )
             house = house_tables(scan, layouts[h], vps, objects[h], ids)
             write_house(root.house_file(scan), house)
             write_panorama_to_region(root.panorama_to_region_file(scan), house)
@@ -117,7 +119,7 @@ def make_world(
         sizes = split_sizes(houses)
         start = 0
         for split in ("train", "val", "test"):
-            chosen = sorted(names[i] for i in order[start:start + sizes[split]])
+            chosen = sorted(names[i] for i in order[start : start + sizes[split]])
             start += sizes[split]
             write_text(root.split_file(split), "".join(f"{s}\n" for s in chosen))
         noise = [
@@ -125,24 +127,43 @@ def make_world(
             for h, vps in enumerate(viewpoints)
         ]
         write_synthetic_store(
-            root.features_dir / SYNTHETIC_DIR, names, [v.count for v in viewpoints],
-            [c.indptr for c in contents], [c.labels for c in contents], [c.weights for c in contents],
-            [c.room for c in contents], noise,
+            root.features_dir / SYNTHETIC_DIR,
+            names,
+            [v.count for v in viewpoints],
+            [c.indptr for c in contents],
+            [c.labels for c in contents],
+            [c.weights for c in contents],
+            [c.room for c in contents],
+            noise,
             regions=[np.repeat(v.region, NUM_VIEWS) for v in viewpoints],
             manifest={
-                "default_dim": int(feature_dim), "projection_seed": int(seed), "num_labels": len(priors.labels),
-                "num_rooms": len(priors.letters), "noise_bank": NOISE_BANK, "room_scale": ROOM_SCALE,
-                "noise_scale": NOISE_SCALE, "label_order": "accepted_objects", "room_order": "region_letters",
-                "format_version": 2, "appearance": dict(APPEARANCE),
+                "default_dim": int(feature_dim),
+                "projection_seed": int(seed),
+                "num_labels": len(priors.labels),
+                "num_rooms": len(priors.letters),
+                "noise_bank": NOISE_BANK,
+                "room_scale": ROOM_SCALE,
+                "noise_scale": NOISE_SCALE,
+                "label_order": "accepted_objects",
+                "room_order": "region_letters",
+                "format_version": 2,
+                "appearance": dict(APPEARANCE),
             },
         )
-        write_json(staging / "world_manifest.json", {
-            "tool": "vnla make-world", "version": __version__, "houses": houses, "seed": seed,
-            "feature_dim": int(feature_dim),
-            "priors_sha256": hashlib.sha256(PRIORS_FILE.read_bytes()).hexdigest(),
-            "splits": sizes, "viewpoints": int(sum(v.count for v in viewpoints)),
-            "objects": int(sum(o.count for o in objects)),
-        })
+        write_json(
+            staging / "world_manifest.json",
+            {
+                "tool": "vnla make-world",
+                "version": __version__,
+                "houses": houses,
+                "seed": seed,
+                "feature_dim": int(feature_dim),
+                "priors_sha256": hashlib.sha256(PRIORS_FILE.read_bytes()).hexdigest(),
+                "splits": sizes,
+                "viewpoints": int(sum(v.count for v in viewpoints)),
+                "objects": int(sum(o.count for o in objects)),
+            },
+        )
         _install(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)

@@ -26,9 +26,7 @@ class Objects:
         return len(self.label)
 
 
-def _instances(
-    rng: np.random.Generator, layout: Layout, room: int, labels: np.ndarray, priors: WorldPriors
-) -> Objects:
+def _instances(rng: np.random.Generator, layout: Layout, room: int, labels: np.ndarray, priors: WorldPriors) -> Objects:
     """Boxes of the given labels (one per entry) inside ``room``, at the labels' height classes."""
     box = layout.room_box[room]
     k = len(labels)
@@ -40,7 +38,9 @@ def _instances(
     radii[:, 1] = np.minimum(radii[:, 1], 0.9 * half_d)
     x = rng.uniform(box[0] + radii[:, 0], box[2] - radii[:, 0])
     y = rng.uniform(box[1] + radii[:, 1], box[3] - radii[:, 1])
-    z = layout.level_z[layout.room_level[room]] + rng.uniform(priors.height_range[labels, 0], priors.height_range[labels, 1])
+    z = layout.level_z[layout.room_level[room]] + rng.uniform(
+        priors.height_range[labels, 0], priors.height_range[labels, 1]
+    )
     return Objects(labels.astype(np.int64), np.full(k, room, dtype=np.int64), np.column_stack([x, y, z]), radii)
 
 

@@ -128,8 +128,15 @@ def _place(rng: np.random.Generator, layout: Layout, spacing: float):
     return np.array(xy), direct, np.array(mids, dtype=np.int64)
 
 
-def _link_rooms(rng: np.random.Generator, layout: Layout, xy: np.ndarray, direct: np.ndarray, flat: np.ndarray,
-                unob: np.ndarray, visible: np.ndarray) -> None:
+def _link_rooms(
+    rng: np.random.Generator,
+    layout: Layout,
+    xy: np.ndarray,
+    direct: np.ndarray,
+    flat: np.ndarray,
+    unob: np.ndarray,
+    visible: np.ndarray,
+) -> None:
     """Within each room: everything visible; Gabriel graph plus some longer sight lines unobstructed."""
     for r in range(layout.num_rooms):
         members = flat[(direct[flat, 0] == r) | (direct[flat, 1] == r)]
@@ -146,8 +153,15 @@ def _link_rooms(rng: np.random.Generator, layout: Layout, xy: np.ndarray, direct
         visible[sub] = True
 
 
-def _link_doors(layout: Layout, xy: np.ndarray, direct: np.ndarray, flat: np.ndarray, spacing: float,
-                unob: np.ndarray, visible: np.ndarray) -> None:
+def _link_doors(
+    layout: Layout,
+    xy: np.ndarray,
+    direct: np.ndarray,
+    flat: np.ndarray,
+    spacing: float,
+    unob: np.ndarray,
+    visible: np.ndarray,
+) -> None:
     """Across each door or opening: sight lines through it visible; for openings the shortest unobstructed."""
     for (a, b), seg, wide in zip(layout.door_rooms, layout.door_segment, layout.door_wide):
         in_a = flat[(direct[flat] == a).any(axis=1) & ~(direct[flat] == b).any(axis=1)]
