@@ -240,7 +240,7 @@ def config_from_hparams(
         raise DataError(f"hparams lack {', '.join(missing)}", path=path, field="hparams")
     config["ask_hidden_size"] = config["hidden_size"]  # num_ask_layers 1: one hidden layer of hidden_size
     config["split_by_spaces"] = bool(config["split_by_spaces"])
-    # the original code's own phrase behaviour (oracles.md §2)
+    # the original code's own phrase behaviour (docs/reference/oracles.md §2)
     config["verbal_hard_repeats"] = "drop"
     config["verbal_easy_empty"] = "keep"
     config["reencode"] = "all"

@@ -1,6 +1,6 @@
 """Results files written by the original VNLA code (and the MP fork) -> ``episodes.parquet`` + ``metrics.json``.
 
-A results file (formats.md §9) is a JSON list (optionally gzipped) of ``{instr_id, trajectory:
+A results file (docs/reference/formats.md §9) is a JSON list (optionally gzipped) of ``{instr_id, trajectory:
 [[viewpoint, heading, elevation], ...], agent_nav, agent_ask, teacher_ask, teacher_ask_reason,
 ...}``; only ``instr_id`` and ``trajectory`` are required. Executed actions come from
 ``agent_nav`` (the simulator triples) where present, else from the trajectory's poses; help
