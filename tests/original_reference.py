@@ -285,7 +285,13 @@ def toolkit_logits(
     data.load_scans(["train", split])
     tasks = data.tasks(split)[:limit]
     vocab = read_vocab(run / "vocab.txt")
-    model = VNLAModel(config, len(vocab), build_com_module(config, DataRoot(root)))
+    model = VNLAModel(
+        config,
+        len(vocab),
+        build_com_module(
+            config.com.settings, config.model.img_feature_size, config.model.dropout_ratio, DataRoot(root)
+        ),
+    )
     model.load_state_dict(load_checkpoint(run / "checkpoints" / "last.pt")["model"])
     model.eval()
     calls = []
