@@ -44,7 +44,6 @@ class DemoSize:
     eval_seeds: int
     val_max_tasks: int
     warm_start: bool  # multi-priority agents start from the trained baseline (init_from)
-    lr: float | None = None  # None: the config's
 
 
 QUICK = DemoSize(
@@ -163,7 +162,6 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
             "save_every": every,
             "val_max_tasks": size.val_max_tasks,
             "seed": seed + 1,
-            "lr": size.lr,
         }
         if mp and size.warm_start:
             overrides["init_from"] = str((runs / "baseline").resolve())
