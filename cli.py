@@ -942,9 +942,10 @@ def demo_command(out: Path, quick: bool, seed: int, workers: int) -> None:
     from vnla_tools.pipeline import run_demo
 
     result = run_demo(out, quick=quick, seed=seed, echo=lambda line: click.echo(line, err=True), workers=workers)
+    met = "" if result.targets is None else f"; learning targets met: {result.targets.met} of {result.targets.total}"
     click.echo(
         f"demo: {len(result.stage_seconds)} stages in {result.wall_s / 60:.1f} min "
-        f"(trainings {workers} side by side); report: {result.report_index}"
+        f"(trainings {workers} side by side){met}; report: {result.report_index}"
     )
 
 

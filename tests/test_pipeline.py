@@ -19,7 +19,7 @@ def test_stages_cover_the_pipeline_in_order(tmp_path: Path) -> None:
     assert trained == ["baseline", "com", "explicit", "implicit"]
     first_eval = next(i for i, n in enumerate(names) if n.startswith("evaluate"))
     assert first_eval > names.index(next(n for n in names if n.startswith("train baseline")))
-    assert sum("NoRoom MP" in n for n in names) == 2
+    assert sum("NoRoom MP" in n for n in names) == 4  # the explicit agent and the random walk
     assert sum(n.endswith("asks off") for n in names) == 2
     assert not (tmp_path / "data").exists()  # planning does no work
 
@@ -52,9 +52,17 @@ def test_quick_demo_runs_every_stage_end_to_end(tmp_path: Path) -> None:
 
     result = CliRunner().invoke(vnla, ["demo", "--quick", "--out", str(tmp_path / "demo")], catch_exceptions=False)
     assert result.exit_code == 0, result.output
+    assert "learning targets met:" in result.output
     reports = tmp_path / "demo" / "reports"
     index = (reports / "index.md").read_text()
-    for table in ("asknav_test", "mp_explicit_explicit_test", "mp_explicit_noroom_mp_test", "mp_implicit_test"):
+    assert index.index("### demo_targets") < index.index("### asknav_test")
+    for table in (
+        "demo_targets",
+        "asknav_test",
+        "mp_explicit_explicit_test",
+        "mp_explicit_noroom_mp_test",
+        "mp_implicit_test",
+    ):
         for ext in ("md", "tex", "csv"):
             assert (reports / "tables" / f"{table}.{ext}").is_file(), (table, ext)
         assert f"tables/{table}.md" in index

@@ -5,7 +5,8 @@ The one module that drives every stage, so it sits above the agent and the repor
 make-world -> gen-tasks -> build-com (COM, COM-RO, COM-WS) -> gen-mp (explicit, implicit, NoRoom)
 -> train (baseline, COM, explicit and implicit multi-priority; the shipped ``cpu_*`` configs with a
 small budget) -> evaluate (each agent on its test seen / unseen tasks, the explicit agent also on
-NoRoom MP tasks, teacher and random-walk references) -> report.
+NoRoom MP tasks, teacher and random-walk references) -> report, led by the table of the demo's
+learning targets (``vnla_tools.report.targets``).
 Everything goes under ``out``: ``data/`` (the world and its datasets), ``runs/`` and ``reports/``.
 ``quick`` shrinks every stage (fewer houses, tasks and iterations) to fit a few minutes on two cores.
 """
@@ -44,6 +45,7 @@ class DemoSize:
     eval_seeds: int
     val_max_tasks: int
     warm_start: bool  # multi-priority agents start from the trained baseline (init_from)
+    maps_per_outcome: int  # episode maps per run in the report: this many successes and failures
 
 
 QUICK = DemoSize(
@@ -57,18 +59,20 @@ QUICK = DemoSize(
     eval_seeds=2,
     val_max_tasks=30,
     warm_start=True,
+    maps_per_outcome=1,
 )
 FULL = DemoSize(
     houses=20,
     task_scale=0.1,
     mp_eval_size=100,
     mp_cap=400,
-    train_iters=1200,
-    mp_train_iters=900,
+    train_iters=900,
+    mp_train_iters=400,
     batch_size=32,
     eval_seeds=5,
     val_max_tasks=60,
     warm_start=True,
+    maps_per_outcome=2,
 )
 FEATURE_DIM = 256  # the cpu_default config's img_feature_size
 COM_VARIANTS = ("com", "ro", "ws")
@@ -77,6 +81,14 @@ EVAL_SPLITS = ("test_seen", "test_unseen")
 # (run name, shipped config); each group trains side by side, the multi-priority agents from the baseline
 SINGLE_GOAL = (("baseline", "cpu_default"), ("com", "cpu_com"))
 MULTI_PRIORITY = (("explicit", "cpu_mp_explicit"), ("implicit", "cpu_mp_implicit"))
+
+
+@dataclass(frozen=True)
+class TargetSummary:
+    """How many of the demo's learning targets hold on both test splits."""
+
+    met: int
+    total: int
 
 
 @dataclass
@@ -89,6 +101,7 @@ class DemoResult:
     report_index: Path
     stage_seconds: dict[str, float]
     wall_s: float  # the whole demo (side-by-side stages overlap, so less than the stages' sum)
+    targets: TargetSummary | None = None  # the report's table of learning targets
 
 
 @dataclass(frozen=True)
@@ -110,7 +123,6 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
     from vnla_tools.agent.evaluator import DEFAULT_SEEDS, evaluate
     from vnla_tools.agent.trainer import train
     from vnla_tools.com import build_com_files
-    from vnla_tools.report.build import build_report
     from vnla_tools.tasks.multipriority import MpOptions, generate_mp
     from vnla_tools.tasks.original import generate_original_tasks, parse_sizes
     from vnla_tools.world.make import make_world
@@ -246,8 +258,36 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
                     ),
                 )
             )
-    stages.append(Stage("report", partial(build_report, [runs], out / "reports", data=data)))
+    for split in EVAL_SPLITS:  # the reference for the explicit agent's NoRoom transfer
+        stages.append(
+            Stage(
+                f"evaluate random-walk on NoRoom MP {split}",
+                partial(
+                    evaluate,
+                    root,
+                    config_of("cpu_mp_explicit"),
+                    split=split,
+                    seeds=seeds[:1],
+                    policy="random-walk",
+                    tasks_file=root.mp_dir("noroom") / f"noroom_{split}.json",
+                    out_dir=runs / "random-walk" / "eval" / f"noroom_mp_{split}",
+                    progress=False,
+                ),
+            )
+        )
+    stages.append(Stage("report", partial(report_with_targets, runs, out / "reports", data, size.maps_per_outcome)))
     return stages
+
+
+def report_with_targets(runs: Path, out: Path, data: Path, maps_per_outcome: int = 2) -> TargetSummary:
+    """The report of every run, led by the table of the demo's learning targets; returns how many are met."""
+    from vnla_tools.report.build import build_report
+    from vnla_tools.report.targets import demo_targets, targets_met
+
+    table = demo_targets(runs)
+    build_report([runs], out, data=data, maps_per_outcome=maps_per_outcome, lead_tables=[table])
+    met, total = targets_met(table)
+    return TargetSummary(met, total)
 
 
 def _batches(stages: list[Stage]) -> list[list[Stage]]:
@@ -261,10 +301,10 @@ def _batches(stages: list[Stage]) -> list[list[Stage]]:
     return batches
 
 
-def _timed(work: Callable[[], Any]) -> float:
+def _timed(work: Callable[[], Any]) -> tuple[float, Any]:
     started = time.perf_counter()
-    work()
-    return time.perf_counter() - started
+    value = work()
+    return time.perf_counter() - started, value
 
 
 def run_demo(
@@ -283,10 +323,15 @@ def run_demo(
     stages = demo_stages(out, quick, seed)
     number = {id(stage): k for k, stage in enumerate(stages, start=1)}
     timings: dict[str, float] = {}
+    targets: TargetSummary | None = None
     started = time.perf_counter()
 
-    def done(stage: Stage, seconds: float) -> None:
+    def done(stage: Stage, timed: tuple[float, Any]) -> None:
+        nonlocal targets
+        seconds, value = timed
         timings[stage.name] = seconds
+        if isinstance(value, TargetSummary):
+            targets = value
         echo(f"demo [{number[id(stage)]}/{len(stages)}] {stage.name}: done in {seconds:.1f} s")
 
     for batch in _batches(stages):
@@ -304,4 +349,4 @@ def run_demo(
             for future in as_completed(futures):
                 done(futures[future], future.result())
     wall = time.perf_counter() - started
-    return DemoResult(out, data, out / "runs", out / "reports" / "index.md", timings, wall)
+    return DemoResult(out, data, out / "runs", out / "reports" / "index.md", timings, wall, targets)

@@ -384,6 +384,7 @@ def build_report(
     progress: Callable[[str], None] | None = None,
     cells: str = "std",
     dataset_stats: str | Path | None = None,
+    lead_tables: Sequence[Table] = (),
 ) -> ReportResult:
     """Write the report of every run under ``runs`` (default ``./runs``) into ``out``.
 
@@ -392,7 +393,7 @@ def build_report(
     override what each run's ``metrics.json`` recorded (else 2.0 m, ``<=``). ``cells``: ``std``
     (mean ± std over seeds), ``mean`` or ``sem`` (mean ± 1.95·SEM). ``dataset_stats``: a data root
     whose gen-tasks / gen-mp ``stats.csv`` files become Tables 4.4.1 and 4.4.6; with it a report
-    may have no runs.
+    may have no runs. ``lead_tables`` are placed first (the demo's targets).
     """
     out = Path(out)
     check_cells(cells)
@@ -430,7 +431,7 @@ def build_report(
                 )
             )
             drawn = drawn or trained
-    tables = _tables(reports, cells) + stats_tables
+    tables = [*lead_tables, *_tables(reports, cells), *stats_tables]
     for table in tables:
         for suffix, render in ((".md", to_markdown), (".tex", to_latex), (".csv", to_csv)):
             path = out / "tables" / f"{table.name}{suffix}"
