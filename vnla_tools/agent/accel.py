@@ -11,6 +11,7 @@ given seed are unchanged.
   gradient scaler, CUDA only); losses, softmaxes for sampling and the ask teacher stay float32.
 - ``compile``: the decoder step goes through ``torch.compile``; any failure, at compile time or at
   a call, falls back to the eager function with one warning (:class:`CompiledOrEager`).
+- :func:`flush_denormals`: every training and evaluation flushes subnormal floats to zero.
 """
 
 from __future__ import annotations
@@ -56,6 +57,17 @@ class AccelOptions:
 
     def manifest(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def flush_denormals() -> None:
+    """Flush subnormal floats (|x| < 1.2e-38) to zero in this process, as GPUs do by default.
+
+    On CPU, arithmetic on subnormals is microcoded and tens of times slower. The COM module's
+    sigmoid detection scores for objects out of view reach them, which doubled a COM training
+    iteration; flushed, results change only in those values (losses move by about 1e-9), and a run
+    whose tensors never hold subnormals (the baseline) is unchanged bit for bit.
+    """
+    torch.set_flush_denormal(True)
 
 
 def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:

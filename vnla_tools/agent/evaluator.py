@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
+from vnla_tools.agent.accel import flush_denormals
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.config import DEFAULT_CONFIG, AgentConfig, config_names, load_config
@@ -264,6 +265,7 @@ def evaluate(
         base = run_dir / "eval" if run_dir is not None else Path("runs") / "eval"
         out_dir = base / f"{split}_{policy}_{ask_policy}"
     check_output_dir(out_dir, what="evaluation output folder")
+    flush_denormals()
     data = AgentData(root, config, _task_files(split, tasks_file))
     data.load_scans([split])
     dev = torch.device(device)

@@ -31,7 +31,14 @@ import torch
 from torch import distributed as dist
 
 from vnla_tools import __version__
-from vnla_tools.agent.accel import AccelOptions, autocast, compile_decoder, device_features, grad_scaler
+from vnla_tools.agent.accel import (
+    AccelOptions,
+    autocast,
+    compile_decoder,
+    device_features,
+    flush_denormals,
+    grad_scaler,
+)
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
 from vnla_tools.agent.com_module import com_manifest
 from vnla_tools.agent.config import AgentConfig
@@ -336,6 +343,7 @@ def train(
     """
     run_dir = Path(run_dir)
     check_output_dir(run_dir, what="run folder")
+    flush_denormals()
     dev = _torch_device(device)
     rank, world = _distributed(device)
     ckpt_dir = run_dir / "checkpoints"
