@@ -12,6 +12,11 @@ every generator's state (data order, env budgets, nav sampling, dropout), so ``-
 continues the same run. Under ``torchrun`` the rollout module is wrapped in
 DistributedDataParallel; every rank draws the same global batch order and rolls out its share
 (every K-th task of the batch a 1-process run would roll out); rank 0 validates and writes.
+
+:func:`train` composes the parts: :func:`setup_process` (device, process group), :func:`open_run`
+(resume or refuse), :func:`build_trainer` (data, model, optimizer, resumed state or warm start),
+:func:`write_run_files`, :class:`MetricsLog` (metrics.csv, TensorBoard, callback) and
+:class:`TrainingRun` (the loop: steps, validation and best checkpoints, ``last.pt``, the stop on a signal).
 """
 
 from __future__ import annotations
@@ -341,157 +346,269 @@ def train(
     ``tasks_dir`` holds the config's task files instead of the data root. SIGINT or SIGTERM saves
     ``last.pt`` after the current iteration and raises :class:`~vnla_tools.errors.Interrupted`.
     """
-    run_dir = Path(run_dir)
-    check_output_dir(run_dir, what="run folder")
+    folder = RunFolder(Path(run_dir))
+    check_output_dir(folder.path, what="run folder")
     flush_denormals()
+    dev, rank, world = setup_process(device)
+    config, state = open_run(config, folder, resume, force, n_iters)
+    trainer = build_trainer(config, root, folder, state, dev, rank, world, accel, tasks_dir)
+    if rank == 0:
+        write_run_files(folder, trainer, resume)
+    log = MetricsLog.open(folder, config, trainer.iteration if resume else None, rank, on_log)
+    running: dict[str, float] = dict(state.get("running", {})) if state is not None else {}
+    run = TrainingRun(trainer, folder, log, running, progress, _resume_command(root, folder.path, tasks_dir))
+    with stop_on_signals(enabled=world == 1) as stop:
+        run.loop(stop)
+    return run.finish()
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """The paths of a run folder (module docstring)."""
+
+    path: Path
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.path / "checkpoints"
+
+    @property
+    def last(self) -> Path:
+        return self.checkpoints / "last.pt"
+
+    @property
+    def metrics(self) -> Path:
+        return self.path / "metrics.csv"
+
+
+def setup_process(device: str) -> tuple[torch.device, int, int]:
+    """The torch device of ``--device``, then (rank, world size), joining torchrun's process group.
+
+    Every seed is drawn later from the config's seed and the rank (:meth:`Generators.seeded`).
+    """
     dev = _torch_device(device)
     rank, world = _distributed(device)
-    ckpt_dir = run_dir / "checkpoints"
-    last_path = ckpt_dir / "last.pt"
-    state = None
+    return dev, rank, world
+
+
+def open_run(
+    config: AgentConfig, folder: RunFolder, resume: bool, force: bool, n_iters: int | None
+) -> tuple[AgentConfig, dict[str, Any] | None]:
+    """The config to train and, with ``resume``, the saved ``last.pt`` state (whose config wins; ``n_iters``
+    overrides its length); without ``resume`` or ``force`` a folder that holds a run is refused."""
     if resume:
-        state = load_checkpoint(last_path)
-        config = AgentConfig.from_dict(state["config"], last_path)
+        state = load_checkpoint(folder.last)
+        config = AgentConfig.from_dict(state["config"], folder.last)
         if n_iters is not None:
             config = config.replace(n_iters=n_iters)
-    elif last_path.exists() and not force:
+        return config, state
+    if folder.last.exists() and not force:
         raise DataError(
-            "run folder already holds a run; use --resume to continue it or --force to start over", path=run_dir
+            "run folder already holds a run; use --resume to continue it or --force to start over", path=folder.path
         )
+    return config, None
+
+
+def build_trainer(
+    config: AgentConfig,
+    root: DataRoot,
+    folder: RunFolder,
+    state: dict[str, Any] | None,
+    dev: torch.device,
+    rank: int,
+    world: int,
+    accel: AccelOptions | None,
+    tasks_dir: Path | None,
+) -> Trainer:
+    """Data, vocabulary (the run's own on resume), model and optimizer with the run manifest; then the
+    resumed ``state`` loaded, or else the ``init_from`` warm start applied."""
     data = AgentData(root, config, tasks_dir=tasks_dir)
     splits = ["train"] + list(config.training.val_splits)
     data.load_scans(splits)
-    vocab = read_vocab(run_dir / "vocab.txt") if resume else data.build_vocab()
+    vocab = read_vocab(folder.path / "vocab.txt") if state is not None else data.build_vocab()
     trainer = Trainer(config, data, vocab, dev, rank, world, accel)
-    trainer.manifest = {
-        "seed": config.training.seed,
-        "tool_version": __version__,
-        "data": data.manifest(splits),
-        "world_size": world,
-    }
-    if not trainer.accel.is_default():
-        trainer.manifest["accel"] = trainer.accel.manifest()
-    trainer.manifest.update(com_manifest(trainer.model))
+    trainer.manifest = run_manifest(trainer, splits)
     if state is not None:
         trainer.load(state)
     elif config.training.init_from is not None:
         trainer.manifest.update(warm_start(trainer.model, config, vocab.tokens, Path(config.training.init_from)))
-    csv_path = run_dir / "metrics.csv"
-    fields = list(CSV_FIELDS) + [
-        f"{s}_{k}" for s in config.training.val_splits for k in ("loss", "success", "oracle", "nav_error", "asks")
-    ]
-    log_rows = [r for r in _csv_rows(csv_path) if int(r["iteration"]) <= trainer.iteration] if resume else []
-    if rank == 0:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        if not resume:
-            write_json(run_dir / "config.json", config.to_dict())
-            write_vocab(vocab, run_dir / "vocab.txt")
-            write_json(run_dir / "manifest.json", trainer.manifest)
-        _write_csv(csv_path, log_rows, fields)
-    writer = _tensorboard(run_dir) if rank == 0 else None
-    start = time.perf_counter()
-    elapsed0 = float(log_rows[-1]["elapsed_s"]) if log_rows else 0.0
-    running: dict[str, float] = dict(state.get("running", {})) if state is not None else {}
-    bar = _progress(config.training.n_iters, trainer.iteration, enabled=progress and rank == 0)
-    with stop_on_signals(enabled=world == 1) as stop:
-        hint = f"vnla train --data {root.path} --out {run_dir}" + (f" --tasks {tasks_dir}" if tasks_dir else "")
-        _loop(
-            trainer,
-            config,
-            running,
-            bar,
-            stop,
-            log_rows,
-            csv_path,
-            fields,
-            ckpt_dir,
-            last_path,
-            writer,
-            on_log,
-            elapsed0,
-            start,
-            rank,
-            world,
-            f"{hint} --resume",
-        )
-    bar.close()
-    if rank == 0:
-        state = trainer.state()
-        state["finished"] = True
-        save_checkpoint(state, last_path)
-    return TrainSummary(
-        run_dir, trainer.iteration, dict(trainer.best), time.perf_counter() - start, log_rows[-1] if log_rows else {}
-    )
+    return trainer
 
 
-def _loop(
-    trainer: Trainer,
-    config: AgentConfig,
-    running: dict[str, float],
-    bar: Any,
-    stop: StopRequest,
-    log_rows: list[dict[str, Any]],
-    csv_path: Path,
-    fields: Sequence[str],
-    ckpt_dir: Path,
-    last_path: Path,
-    writer: Any,
-    on_log: Callable[[dict[str, Any]], None] | None,
-    elapsed0: float,
-    start: float,
-    rank: int,
-    world: int,
-    resume_command: str,
-) -> None:
-    """The training iterations; ``running`` (the train columns' sums since the last log row) is saved
-    with ``last.pt`` so that a resumed run logs the same rows."""
-    while trainer.iteration < config.training.n_iters:
-        parts = trainer.step()
-        for key, value in parts.items():
-            running[key] = running.get(key, 0.0) + value
-        running["n"] = running.get("n", 0.0) + 1
-        bar.update(1)
-        bar.set_postfix(
-            loss=f"{running['loss'] / running['n']:.3f}", success=f"{running['success'] / running['n']:.2f}"
+def run_manifest(trainer: Trainer, splits: Sequence[str]) -> dict[str, Any]:
+    """manifest.json: seed, tool version, data manifest of ``splits``, world size, accelerator options, COM module."""
+    manifest: dict[str, Any] = {
+        "seed": trainer.config.training.seed,
+        "tool_version": __version__,
+        "data": trainer.data.manifest(list(splits)),
+        "world_size": trainer.world_size,
+    }
+    if not trainer.accel.is_default():
+        manifest["accel"] = trainer.accel.manifest()
+    manifest.update(com_manifest(trainer.model))
+    return manifest
+
+
+def write_run_files(folder: RunFolder, trainer: Trainer, resume: bool) -> None:
+    """Create the run folder; a new run also writes config.json, vocab.txt and manifest.json (rank 0 only)."""
+    folder.path.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        write_json(folder.path / "config.json", trainer.config.to_dict())
+        write_vocab(trainer.vocab, folder.path / "vocab.txt")
+        write_json(folder.path / "manifest.json", trainer.manifest)
+
+
+def _resume_command(root: DataRoot, run_dir: Path, tasks_dir: Path | None) -> str:
+    """The command line that continues this run, for the interrupt message."""
+    hint = f"vnla train --data {root.path} --out {run_dir}" + (f" --tasks {tasks_dir}" if tasks_dir else "")
+    return f"{hint} --resume"
+
+
+class MetricsLog:
+    """The rows of metrics.csv (one per validation), mirrored to TensorBoard and the ``on_log`` callback."""
+
+    def __init__(
+        self,
+        path: Path,
+        fields: Sequence[str],
+        rows: list[dict[str, Any]],
+        writer: Any,
+        on_log: Callable[[dict[str, Any]], None] | None,
+    ) -> None:
+        self.path, self.fields, self.rows, self.writer, self.on_log = path, fields, rows, writer, on_log
+
+    @classmethod
+    def open(
+        cls,
+        folder: RunFolder,
+        config: AgentConfig,
+        resume_at: int | None,
+        rank: int,
+        on_log: Callable[[dict[str, Any]], None] | None,
+    ) -> MetricsLog:
+        """The log of ``folder``: on resume (``resume_at``, the checkpoint's iteration) the rows up to it are
+        kept, else none; rank 0 rewrites the file with them and opens TensorBoard."""
+        fields = list(CSV_FIELDS) + [
+            f"{s}_{k}" for s in config.training.val_splits for k in ("loss", "success", "oracle", "nav_error", "asks")
+        ]
+        rows = [] if resume_at is None else [r for r in _csv_rows(folder.metrics) if int(r["iteration"]) <= resume_at]
+        if rank == 0:
+            _write_csv(folder.metrics, rows, fields)
+        return cls(folder.metrics, fields, rows, _tensorboard(folder.path) if rank == 0 else None, on_log)
+
+    @property
+    def elapsed_s(self) -> float:
+        """Training seconds already logged (the last row's ``elapsed_s``; 0 for a new run)."""
+        return float(self.rows[-1]["elapsed_s"]) if self.rows else 0.0
+
+    @property
+    def last_row(self) -> dict[str, Any]:
+        return self.rows[-1] if self.rows else {}
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Add ``row`` and rewrite metrics.csv; TensorBoard scalars; the callback."""
+        self.rows.append(row)
+        _write_csv(self.path, self.rows, self.fields)
+        if self.writer is not None:
+            for key, value in row.items():
+                if key != "iteration" and isinstance(value, (int, float)):
+                    self.writer.add_scalar(key, value, row["iteration"])
+        if self.on_log is not None:
+            self.on_log(row)
+
+
+class TrainingRun:
+    """The loop of :func:`train`: the trainer, its log, the train columns' sums since the last log row
+    (``running``, saved with ``last.pt`` so that a resumed run logs the same rows), clock and progress bar."""
+
+    def __init__(
+        self,
+        trainer: Trainer,
+        folder: RunFolder,
+        log: MetricsLog,
+        running: dict[str, float],
+        progress: bool,
+        resume_command: str,
+    ) -> None:
+        self.trainer, self.folder, self.log, self.running = trainer, folder, log, running
+        self.resume_command = resume_command
+        self.n_iters = trainer.config.training.n_iters
+        self.start = time.perf_counter()
+        self.elapsed0 = log.elapsed_s
+        self.bar = _progress(self.n_iters, trainer.iteration, enabled=progress and trainer.rank == 0)
+
+    def loop(self, stop: StopRequest) -> None:
+        """Iterate up to ``n_iters``: step, log and validate when due, checkpoint when due or asked to stop."""
+        training = self.trainer.config.training
+        while self.trainer.iteration < self.n_iters:
+            self.iterate()
+            it = self.trainer.iteration
+            if it % training.log_every == 0 or it == self.n_iters:
+                self.log_row(it)
+            if (it % training.save_every == 0 or it == self.n_iters or stop) and self.trainer.rank == 0:
+                self.save_last()
+            if self.trainer.world_size > 1:
+                dist.barrier()
+            self.stop_if_requested(stop, it)
+
+    def iterate(self) -> None:
+        """One training step; its loss parts added to the running sums; the progress bar advanced."""
+        for key, value in self.trainer.step().items():
+            self.running[key] = self.running.get(key, 0.0) + value
+        self.running["n"] = self.running.get("n", 0.0) + 1
+        self.bar.update(1)
+        self.bar.set_postfix(
+            loss=f"{self.running['loss'] / self.running['n']:.3f}",
+            success=f"{self.running['success'] / self.running['n']:.2f}",
         )
-        it = trainer.iteration
-        log_now = it % config.training.log_every == 0 or it == config.training.n_iters
-        save_now = it % config.training.save_every == 0 or it == config.training.n_iters
-        if log_now and rank == 0:
-            n = running.pop("n")
-            row: dict[str, Any] = {
-                "iteration": it,
-                "elapsed_s": round(elapsed0 + time.perf_counter() - start, 3),
-                "lr": trainer.lr_at(it - 1),
-                **{f"train_{k}": running[k] / n for k in ("loss", "nav_loss", "ask_loss", "success")},
-            }
-            running = {}
-            scores = {}
-            for split in config.training.val_splits:
-                result = trainer.validate(split)
-                scores[split] = result
-                row.update({f"{split}_{k}": v for k, v in result.items() if k != "num"})
-            _select_best(trainer, scores, ckpt_dir)
-            log_rows.append(row)
-            _write_csv(csv_path, log_rows, fields)
-            if writer is not None:
-                for key, value in row.items():
-                    if key != "iteration" and isinstance(value, (int, float)):
-                        writer.add_scalar(key, value, it)
-            if on_log is not None:
-                on_log(row)
-        elif log_now:
-            running = {}
-        if (save_now or stop) and rank == 0:
-            save_checkpoint({**trainer.state(), "running": dict(running)}, last_path)
-        if world > 1:
-            dist.barrier()
-        if stop and trainer.iteration < config.training.n_iters:
-            bar.close()
+
+    def log_row(self, it: int) -> None:
+        """Rank 0: the row of iteration ``it`` (train means since the last row, then every validation split),
+        the best checkpoints updated, the row logged. Every rank restarts the running sums."""
+        if self.trainer.rank != 0:
+            self.running = {}
+            return
+        n = self.running.pop("n")
+        row: dict[str, Any] = {
+            "iteration": it,
+            "elapsed_s": round(self.elapsed0 + time.perf_counter() - self.start, 3),
+            "lr": self.trainer.lr_at(it - 1),
+            **{f"train_{k}": self.running[k] / n for k in ("loss", "nav_loss", "ask_loss", "success")},
+        }
+        self.running = {}
+        scores = {}
+        for split in self.trainer.config.training.val_splits:
+            result = self.trainer.validate(split)
+            scores[split] = result
+            row.update({f"{split}_{k}": v for k, v in result.items() if k != "num"})
+        _select_best(self.trainer, scores, self.folder.checkpoints)
+        self.log.append(row)
+
+    def save_last(self) -> None:
+        """``last.pt``: the trainer's state with the running sums."""
+        save_checkpoint({**self.trainer.state(), "running": dict(self.running)}, self.folder.last)
+
+    def stop_if_requested(self, stop: StopRequest, it: int) -> None:
+        """After SIGINT or SIGTERM (``last.pt`` just saved) and before the last iteration: close the bar and
+        raise :class:`~vnla_tools.errors.Interrupted` naming the checkpoint and the command that resumes."""
+        if stop and self.trainer.iteration < self.n_iters:
+            self.bar.close()
             raise Interrupted(
-                f"train stopped by {stop.signal_name} at iteration {it} of {config.training.n_iters}; checkpoint saved to "
-                f"{last_path}; continue with `{resume_command}`"
+                f"train stopped by {stop.signal_name} at iteration {it} of {self.n_iters}; checkpoint saved to "
+                f"{self.folder.last}; continue with `{self.resume_command}`"
             )
+
+    def finish(self) -> TrainSummary:
+        """Close the bar; rank 0 saves ``last.pt`` marked finished; the run's summary."""
+        self.bar.close()
+        trainer = self.trainer
+        if trainer.rank == 0:
+            state = trainer.state()
+            state["finished"] = True
+            save_checkpoint(state, self.folder.last)
+        return TrainSummary(
+            self.folder.path, trainer.iteration, dict(trainer.best), time.perf_counter() - self.start, self.log.last_row
+        )
 
 
 def _select_best(trainer: Trainer, scores: dict[str, dict[str, float]], ckpt_dir: Path) -> None:
