@@ -61,6 +61,9 @@ def test_output_b_is_output_a_times_matrix(root, tmp_path):
     a = module.detect(feature)
     assert ((a > 0) & (a < 1)).all()
     assert torch.allclose(module(feature), a @ module.matrix)
+    mean = build_model(com_config(tmp_path, output="mean"), 20, 1, torch.device("cpu"), root).extra_module.eval()
+    mean.load_state_dict(module.state_dict())
+    assert torch.allclose(mean(feature), a @ module.matrix / module.output_size)
 
 
 def test_training_changes_weights_but_never_the_matrix(root, tmp_path):
@@ -135,6 +138,7 @@ def test_com_settings_values():
     assert com_settings("some/where.pt").path == "some/where.pt"
     assert com_settings({"detection_loss": True}).detection_loss == 1.0
     assert com_settings({"pos_weight": 40}).pos_weight == 40.0
+    assert com_settings("com").output == "sum" and com_settings({"output": "mean"}).output == "mean"
     for bad in (
         {"variant": "xx"},
         {"norm": "log"},
@@ -142,6 +146,7 @@ def test_com_settings_values():
         {"hidden_sizes": [4]},
         {"detection_loss": -1},
         {"pos_weight": 0},
+        {"output": "max"},
         3,
     ):
         with pytest.raises(DataError):

@@ -58,16 +58,21 @@ def test_multipriority_model_starts_from_asknav_weights(tmp_path: Path) -> None:
     assert entry["iteration"] == 7 and entry["shared_tokens"] == 5 and "nav_head.weight" in entry["partly_copied"]
 
 
-def test_com_input_columns_are_new(tmp_path: Path) -> None:
+def test_com_input_columns_start_at_zero(tmp_path: Path) -> None:
     tokens = ["<PAD>", "<UNK>", "<EOS>", "sofa"]
     run, _, old = _source(tmp_path, tokens)
     config = load_config("verbal_hard", dict(SIZES, extra_input_size=5))
     model = build_model(config, len(tokens), 2, torch.device("cpu"))
-    before = model.lstm.weight_ih.detach().clone()
+    assert model.lstm.weight_ih[:, -5:].abs().sum() > 0  # initialised at random before the warm start
     warm_start(model, config, tokens, run)
     width = old["lstm.weight_ih"].shape[1]
     assert torch.equal(model.lstm.weight_ih[:, :width], old["lstm.weight_ih"])
-    assert torch.equal(model.lstm.weight_ih[:, width:], before[:, width:])
+    assert torch.equal(model.lstm.weight_ih[:, width:], torch.zeros(model.lstm.weight_ih.shape[0], 5))
+    # so the extra input changes nothing yet: the gates see the source's input columns only
+    x = torch.randn(3, width + 5)
+    y = x.clone()
+    y[:, width:] = 100.0 * torch.randn(3, 5)
+    assert torch.allclose(x @ model.lstm.weight_ih.T, y @ model.lstm.weight_ih.T)
 
 
 def test_run_without_checkpoint_is_refused(tmp_path: Path) -> None:

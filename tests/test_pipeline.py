@@ -29,12 +29,15 @@ def test_trainings_run_side_by_side_and_travel_to_worker_processes(tmp_path: Pat
 
     stages = demo_stages(tmp_path, quick=False)
     together = [[s.name.split()[1] for s in batch] for batch in _batches(stages) if len(batch) > 1]
-    assert together == [["baseline", "com"], ["explicit", "implicit"]]
+    assert together == [["com", "explicit", "implicit"]]  # the baseline trains first, alone
     for stage in stages:
         if stage.side_by_side:
             pickle.dumps(stage.work)  # spawned workers receive the call by pickle
-    explicit = next(s for s in stages if s.name.startswith("train explicit"))
-    assert explicit.work.args[0].training.init_from == str((tmp_path / "runs" / "baseline").resolve())
+    for name in ("com", "explicit", "implicit"):
+        warm = next(s for s in stages if s.name.startswith(f"train {name}"))
+        assert warm.work.args[0].training.init_from == str((tmp_path / "runs" / "baseline").resolve())
+    baseline = next(s for s in stages if s.name.startswith("train baseline"))
+    assert baseline.work.args[0].training.init_from is None
 
 
 def test_demo_refuses_an_existing_data_root(tmp_path: Path) -> None:

@@ -3,8 +3,8 @@
 The one module that drives every stage, so it sits above the agent and the report.
 
 make-world -> gen-tasks -> build-com (COM, COM-RO, COM-WS) -> gen-mp (explicit, implicit, NoRoom)
--> train (baseline, COM, explicit and implicit multi-priority; the shipped ``cpu_*`` configs with a
-small budget) -> evaluate (each agent on its test seen / unseen tasks, the explicit agent also on
+-> train (the baseline, then the COM and the explicit and implicit multi-priority agents side by
+side, warm-started from it; the shipped ``cpu_*`` configs with a small budget) -> evaluate (each agent on its test seen / unseen tasks, the explicit agent also on
 NoRoom MP tasks, teacher and random-walk references) -> report, led by the table of the demo's
 learning targets (``vnla_tools.report.targets``).
 Everything goes under ``out``: ``data/`` (the world and its datasets), ``runs/`` and ``reports/``.
@@ -39,12 +39,12 @@ class DemoSize:
     task_scale: float
     mp_eval_size: int
     mp_cap: int
-    train_iters: int  # single-goal agents (baseline, COM)
-    mp_train_iters: int  # multi-priority agents (episodes up to 60 steps, so each iteration costs more)
+    train_iters: int  # the baseline
+    warm_train_iters: int  # the agents that start from the trained baseline: COM and multi-priority
     batch_size: int
     eval_seeds: int
     val_max_tasks: int
-    warm_start: bool  # multi-priority agents start from the trained baseline (init_from)
+    warm_start: bool  # the COM and multi-priority agents start from the trained baseline (init_from)
     maps_per_outcome: int  # episode maps per run in the report: this many successes and failures
 
 
@@ -54,7 +54,7 @@ QUICK = DemoSize(
     mp_eval_size=40,
     mp_cap=200,
     train_iters=10,
-    mp_train_iters=10,
+    warm_train_iters=10,
     batch_size=16,
     eval_seeds=2,
     val_max_tasks=30,
@@ -67,7 +67,7 @@ FULL = DemoSize(
     mp_eval_size=100,
     mp_cap=400,
     train_iters=900,
-    mp_train_iters=400,
+    warm_train_iters=400,
     batch_size=32,
     eval_seeds=5,
     val_max_tasks=60,
@@ -79,8 +79,8 @@ COM_VARIANTS = ("com", "ro", "ws")
 MP_TYPES = ("explicit", "implicit", "noroom")
 EVAL_SPLITS = ("test_seen", "test_unseen")
 # (run name, shipped config); each group trains side by side, the multi-priority agents from the baseline
-SINGLE_GOAL = (("baseline", "cpu_default"), ("com", "cpu_com"))
-MULTI_PRIORITY = (("explicit", "cpu_mp_explicit"), ("implicit", "cpu_mp_implicit"))
+BASELINE = (("baseline", "cpu_default"),)
+FROM_BASELINE = (("com", "cpu_com"), ("explicit", "cpu_mp_explicit"), ("implicit", "cpu_mp_implicit"))
 
 
 @dataclass(frozen=True)
@@ -164,8 +164,8 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
     seeds = DEFAULT_SEEDS[: size.eval_seeds]
 
     def config_of(config_name: str) -> AgentConfig:
-        mp = config_name.startswith("cpu_mp_")
-        iters = size.mp_train_iters if mp else size.train_iters
+        warm = config_name != BASELINE[0][1]
+        iters = size.warm_train_iters if warm else size.train_iters
         every = max(1, iters // 3)  # three validations per run
         overrides: dict[str, Any] = {
             "n_iters": iters,
@@ -175,7 +175,7 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
             "val_max_tasks": size.val_max_tasks,
             "seed": seed + 1,
         }
-        if mp and size.warm_start:
+        if warm and size.warm_start:
             overrides["init_from"] = str((runs / "baseline").resolve())
         return load_config(config_name, overrides)
 
@@ -226,7 +226,7 @@ def demo_stages(out: str | Path, quick: bool = False, seed: int = 0) -> list[Sta
                 )
         return found
 
-    for group, trained in enumerate((SINGLE_GOAL, MULTI_PRIORITY)):
+    for group, trained in enumerate((BASELINE, FROM_BASELINE)):
         configs = {name: config_of(config_name) for name, config_name in trained}
         for name, config_name in trained:
             config = configs[name]

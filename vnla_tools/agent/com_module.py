@@ -3,7 +3,10 @@
 The raw image feature f [B, D] passes through Linear(D→1024) → ReLU → dropout → Linear(1024→512)
 → ReLU → dropout → Linear(512→N) → sigmoid = **Output A** (one "object seen" score per COM item);
 **Output B** = A · M with M the fixed N×N matrix written by ``vnla build-com``. The model appends B
-to the decoder LSTM input in both decoding passes (``VNLAModel.extra_module``).
+to the decoder LSTM input in both decoding passes (``VNLAModel.extra_module``). With ``com.output:
+mean`` B is A · M / N: a PMI matrix in [0, 1] makes the sum 8-70 per entry at the start (A = 0.5,
+the embedded world), tens of times an image feature's scale, which swamps the LSTM input; the
+CPU presets use the mean.
 
 M is never trained: it is a *non-persistent buffer* — it follows ``.to(device)``, is not a
 parameter (so no optimizer sees it) and is **not in the checkpoint's state dict**; it is re-read
@@ -69,6 +72,7 @@ class ComModule(nn.Module):
         matrix_sha256: str = "",
         matrix_file: str = "",
         pos_weight: float = 1.0,
+        output: str = "sum",
     ) -> None:
         super().__init__()
         n = int(matrix.shape[0])
@@ -91,6 +95,7 @@ class ComModule(nn.Module):
         self.output_size = n
         self.detection_coefficient = float(detection_loss)
         self.pos_weight = float(pos_weight)
+        self.output_divisor = float(n) if output == "mean" else 1.0
         self.matrix_sha256 = matrix_sha256
         self.matrix_file = matrix_file
         self._labels: Any = None  # labels-in-view source, found on the first detection-loss step
@@ -108,8 +113,9 @@ class ComModule(nn.Module):
         return torch.sigmoid(self.detect_logits(feature))
 
     def forward(self, feature: torch.Tensor) -> torch.Tensor:
-        """Output B = A · M, [B, N] (the decoder's extra input)."""
-        return self.detect(feature) @ self.matrix
+        """Output B = A · M, [B, N] (the decoder's extra input); divided by N with ``output: mean``."""
+        product = self.detect(feature) @ self.matrix
+        return product if self.output_divisor == 1.0 else product / self.output_divisor
 
     def detection_loss(self, feature: torch.Tensor, in_view: np.ndarray | torch.Tensor) -> torch.Tensor:
         """Coefficient · mean BCE (present entries weighted by ``pos_weight``) of Output A's object items against ``in_view`` bool [B, 289]."""
@@ -170,6 +176,7 @@ def build_com_module(
         _file_sha256(_pt_file(source)),
         str(_pt_file(source)),
         settings.pos_weight,
+        settings.output,
     )
 
 

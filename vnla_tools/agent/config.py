@@ -38,7 +38,9 @@ COM_DEFAULTS: dict[str, Any] = {
     "hidden_sizes": [1024, 512],  # the detection head's two hidden layers
     "detection_loss": 0.0,  # coefficient of the BCE supervision of Output A (0 = off, the dissertation)
     "pos_weight": 1.0,  # BCE weight of "in view" entries (1 = plain BCE; ~40 balances the embedded world's 2.3 %)
+    "output": "sum",  # Output B = A · M (sum, the dissertation) or A · M / N (mean: the scale of a feature)
 }
+COM_OUTPUTS = ("sum", "mean")
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class ComSettings:
     hidden_sizes: tuple[int, ...]
     detection_loss: float
     pos_weight: float = 1.0
+    output: str = "sum"
 
     def source(self, root: DataRoot | None) -> Path:
         """The COM prefix or ``.pt`` file this setting names, on ``root``."""
@@ -94,7 +97,17 @@ def com_settings(value: Any) -> ComSettings | None:
     pos_weight = merged["pos_weight"]
     if not isinstance(pos_weight, (int, float)) or isinstance(pos_weight, bool) or pos_weight <= 0:
         raise DataError("com.pos_weight must be a number > 0", field="com.pos_weight")
-    return ComSettings(merged["variant"], merged["norm"], merged["path"], tuple(hidden), float(coef), float(pos_weight))
+    if merged["output"] not in COM_OUTPUTS:
+        raise DataError(f"com.output '{merged['output']}' is not one of {', '.join(COM_OUTPUTS)}", field="com.output")
+    return ComSettings(
+        merged["variant"],
+        merged["norm"],
+        merged["path"],
+        tuple(hidden),
+        float(coef),
+        float(pos_weight),
+        merged["output"],
+    )
 
 
 @dataclass(frozen=True)

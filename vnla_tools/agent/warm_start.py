@@ -10,7 +10,9 @@ what its entries mean rather than by position:
   action (a multi-priority head's ``<first_goal>`` class is new and keeps its initial weights);
 - the navigation-action embedding rows by action id;
 - the decoder LSTM's input columns in their order (navigation embedding, ask embedding, image
-  feature, then the COM module's output, which is new for a COM agent);
+  feature, then the COM module's output, which is new for a COM agent); input columns new to the
+  model start at **zero**, so the warm-started model first computes exactly what its source did
+  and learns to use the new input from there;
 - any other axis of equal length one to one.
 
 Parameters the source lacks (the COM module) keep their initialisation. The optimizer, iteration
@@ -32,6 +34,7 @@ from vnla_tools.agent.model import VNLAModel
 from vnla_tools.errors import DataError
 
 CHECKPOINT_ORDER = ("best_combined.pt", "last.pt")  # which checkpoint of a run folder warm-starts
+NEW_INPUTS_AT_ZERO = "lstm.weight_ih"  # its columns new to the model (the COM output) start at zero
 
 
 def source_checkpoint(source: Path) -> Path:
@@ -111,6 +114,8 @@ def warm_start(model: VNLAModel, config: AgentConfig, tokens: list[str], source:
                 copied.append(name)
                 continue
             valid = [np.flatnonzero(m >= 0) for m in maps]
+            if name == NEW_INPUTS_AT_ZERO:
+                param[:, np.flatnonzero(maps[1] < 0)] = 0.0
             param[np.ix_(*valid)] = old[np.ix_(*[m[v] for m, v in zip(maps, valid)])].to(param.dtype)
             partial.append(name)
     if not copied and not partial:
