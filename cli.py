@@ -313,7 +313,10 @@ def gen_tasks_command(
     type=int,
     default=2,
     show_default=True,
-    help="Ordered subtasks per task (explicit/noroom; >2 writes mp/<type>_<N>/ with *_per_subtask keys).",
+    help=(
+        "Subtasks per task: explicit/noroom in the given order, implicit in any order (a start-room goal and "
+        "N-1 others; the best order is stored); >2 writes mp/<type>_<N>/ with *_per_subtask keys."
+    ),
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every draw and shuffle.")
 @click.option("--per-house-cap", type=int, default=3000, show_default=True, help="Valid tasks per house at most.")

@@ -164,7 +164,29 @@ def test_bad_input_is_a_clear_error(tmp_path):
     assert snapshot(root.path / "mp" / "explicit") == before  # the failed runs left the old output alone
     with pytest.raises(DataError, match="at least 2 subtasks"):
         MpOptions(n_subtasks=1)
-    with pytest.raises(DataError, match="exactly 2 subtasks"):
-        MpOptions(task_type="implicit", n_subtasks=3)
     result = CliRunner().invoke(vnla, ["gen-mp", "--data", str(root.path), "--type", "explicit", "--splits", "train"])
     assert result.exit_code != 0 and isinstance(result.exception, DataError)
+
+
+def test_implicit_three_subtasks_pass_validation_and_tampering_is_found(world, tmp_path):
+    copy = tmp_path / "root"
+    shutil.copytree(world, copy, ignore=shutil.ignore_patterns("mp"))
+    out = run(["gen-mp", "--data", str(copy), "--type", "implicit", "--subtasks", "3", *SMALL])
+    assert "implicit_3" in out
+    folder = copy / "mp" / "implicit_3"
+    tasks = read_tasks(folder / "asknav_train.json")
+    assert tasks and all(t["num_subtasks"] == 3 and len(t["goal_viewpoints_per_subtask"]) == 3 for t in tasks)
+    for t in tasks:
+        assert t["end_regions_per_subtask"][0] == [t["start_region"]]
+        assert all(t["start_region"] not in r for r in t["end_regions_per_subtask"][1:])
+        assert t["short_path_length"] == len(t["trajectories"][0]) < t["long_path_length"]
+        assert sum(a == [0, 0, 0] for a in t["trajectories"][0]) == 3
+        assert sorted(t["instruction_per_subtask"]) == sorted(t["instruction"].replace(" . ", " .\n").splitlines())
+    assert check_mp_tasks(DataRoot(copy)) == []
+    path = folder / "asknav_train.json"
+    raw = json.loads(path.read_text())
+    raw[0]["short_path_length"] += 1
+    raw[1]["goal_viewpoints_per_subtask"] = raw[1]["goal_viewpoints_per_subtask"][::-1]  # not the best order
+    path.write_text(json.dumps(raw))
+    located = {p.location: p.message for p in check_mp_tasks(DataRoot(copy)) if p.path.endswith("asknav_train.json")}
+    assert "short/long_path_length" in located["task 0"] and "task 1" in located

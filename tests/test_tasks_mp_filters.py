@@ -222,9 +222,10 @@ def test_implicit_checks_match_brute_force():
     ]
     starts = np.array([house.items[s].start for s, _, _ in triples])
     headings = np.array([house.items[s].heading for s, _, _ in triples])
-    code, short, long = mp_implicit.evaluate(
-        ctx, starts, headings, np.array([t[1] for t in triples]), np.array([t[2] for t in triples]), window
+    code, order, short, long = mp_implicit.evaluate(
+        ctx, starts, headings, np.array([[t[1], t[2]] for t in triples]), window
     )
+    assert (order == [0, 1]).all()  # two subtasks: the reference order is start -> near -> far
     goal = lambda k: g.ids[house.items[k].goals[0]]  # noqa: E731
     ref = teacher_trajectories_batch(
         {g.scan: g},
@@ -246,8 +247,8 @@ def test_implicit_checks_match_brute_force():
         else:
             want = WINDOW if not 10 <= ref_short <= 50 else (NOT_SHORTER if ref_short >= ref_long else None)
         assert CODE_REASON.get(int(code[j])) == want, (s, a, b)
-        if want in (None, NOT_SHORTER):
-            assert (short[j], long[j]) == (ref_short, ref_long)
+        if want in (None, NOT_SHORTER):  # long = the worst order's length
+            assert (short[j], long[j]) == (ref_short, max(ref_short, ref_long))
         seen[want] += 1
     assert all(seen[r] > 0 for r in (ON_PATH, START_ADJACENT, GOAL_ADJACENT, WINDOW, NOT_SHORTER, None))
 
@@ -276,12 +277,13 @@ def test_implicit_draw_order():
     regions = sorted(ends)
     a, b = random.Random(7), random.Random(7)
     for _ in range(50):
-        got = _draw(a, ends[0], regions, ends, 0)
+        got = _draw(a, 2, ends[0], regions, ends, 0)
         near, r_far = b.choice(ends[0]), b.choice(regions)
         if r_far == 0:
-            assert got == (near, r_far, -1, 0.0)
+            assert got == ((), ())
         else:
-            assert got == (near, r_far, b.choice(ends[r_far]), b.random())
+            far = b.choice(ends[r_far])
+            assert got == ((near, far), (near, far) if b.random() >= 0.5 else (far, near))
 
 
 def test_implicit_house_tasks_obey_every_rule_and_are_deterministic():
@@ -313,9 +315,9 @@ def test_implicit_dedupe_drops_repeats():
     _, house = implicit_fixture()
     plain = implicit_house(house, ImplicitParams(), seed=1, scope="s")
     dedup = implicit_house(house, ImplicitParams(dedupe=True), seed=1, scope="s")
-    keys = [(house.items[k].start, house.items[k].heading, n, f) for k, n, f, *_ in dedup.records]
+    keys = [(house.items[k].start, house.items[k].heading, *members) for k, members, *_ in dedup.records]
     assert len(set(keys)) == len(keys)
-    plain_keys = [(house.items[k].start, house.items[k].heading, n, f) for k, n, f, *_ in plain.records]
+    plain_keys = [(house.items[k].start, house.items[k].heading, *members) for k, members, *_ in plain.records]
     assert len(set(plain_keys)) < len(plain_keys) and dedup.removed["duplicate"] > 0
 
 

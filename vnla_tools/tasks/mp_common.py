@@ -23,13 +23,13 @@ T = TypeVar("T")
 # Filter reasons, in the order the generators test them. Counts are per rejected candidate
 # (the first failing check of its first failing goal combination).
 SAME_REGION = "same_region"  # implicit: the far region drawn is the start region
-ON_PATH = "first_goal_on_path"  # implicit check 4
+ON_PATH = "first_goal_on_path"  # implicit check 4: a goal on the stored path between two other points
 UNREACHABLE = "unreachable"  # no path between two viewpoints of a leg (the code would crash)
 START_ADJACENT = "start_adjacent_first_goal"  # filter 1: len(P1) < 3
 GOAL_ADJACENT = "goal_adjacent_next_goal"  # filter 2: len(P_k) < 3 for a later leg
 WINDOW = "window"  # filter 3: action count outside the window
-NOT_SHORTER = "not_shorter"  # implicit check 5: short >= long
-DUPLICATE = "duplicate"  # implicit with dedupe: the same (start, near, far) again
+NOT_SHORTER = "not_shorter"  # implicit check 5: the start-room-first best order not strictly shortest
+DUPLICATE = "duplicate"  # implicit with dedupe: the same (start, heading, goals) again
 REASONS = (SAME_REGION, ON_PATH, UNREACHABLE, START_ADJACENT, GOAL_ADJACENT, WINDOW, NOT_SHORTER, DUPLICATE)
 REASON_CODE = {name: k + 1 for k, name in enumerate(REASONS)}
 CODE_REASON = {k + 1: name for k, name in enumerate(REASONS)}
@@ -189,15 +189,7 @@ class HouseContext:
         ``check_paths`` False only reachability is checked (implicit check 5's reverse order).
         """
         m, n_legs = goals.shape
-        code = np.zeros(m, dtype=np.int64)
-        prev = np.asarray(starts, dtype=np.int64)
-        for k in range(n_legs):
-            hops = self.hops[prev, goals[:, k]]
-            code = np.where((code == 0) & (hops < 0), REASON_CODE[UNREACHABLE], code)
-            if check_paths:
-                adjacent = REASON_CODE[START_ADJACENT if k == 0 else GOAL_ADJACENT]
-                code = np.where((code == 0) & (hops < 2), adjacent, code)
-            prev = goals[:, k]
+        code = self.path_code(starts, goals, check_paths)
         total = np.zeros(m, dtype=np.int64)
         ok = np.flatnonzero(code == 0)
         state = np.asarray(states, dtype=np.int64)[ok]
@@ -208,6 +200,19 @@ class HouseContext:
             total[ok] += length
             state = self.legs.end_state(slots, np.where(length < INCOMPLETE, state, 0))
         return code, np.minimum(total, INCOMPLETE)
+
+    def path_code(self, starts: np.ndarray, goals: np.ndarray, check_paths: bool = True) -> np.ndarray:
+        """Reason code [m] of :meth:`chain`'s reachability and path checks alone (0 = passed)."""
+        code = np.zeros(len(goals), dtype=np.int64)
+        prev = np.asarray(starts, dtype=np.int64)
+        for k in range(goals.shape[1]):
+            hops = self.hops[prev, goals[:, k]]
+            code = np.where((code == 0) & (hops < 0), REASON_CODE[UNREACHABLE], code)
+            if check_paths:
+                adjacent = REASON_CODE[START_ADJACENT if k == 0 else GOAL_ADJACENT]
+                code = np.where((code == 0) & (hops < 2), adjacent, code)
+            prev = goals[:, k]
+        return code
 
     def replay(self, start: int, state: int, goals: Sequence[int]) -> tuple[list[str], list[list[int]]]:
         """Stored path (P1 + P2[1:] + ...) and teacher trajectory of one goal combination.

@@ -3,8 +3,9 @@
 :func:`check_mp_tasks` is a ``vnla validate`` checker: for every ``<root>/mp/<folder>/`` file it
 recomputes, per task and goal combination, the stored shortest paths, the path check of each leg
 (filters 1, 2), the teacher trajectory and its action window (filter 3) and, for implicit tasks,
-the same-room rule, check 4 (near goal off the start -> far path), check 5 (short < long) and the
-stored ``short_path_length`` / ``long_path_length``. Parameters (window rule, subtasks) come from
+the same-room rule, check 4 (no goal on a stored shortest path it must avoid), check 5 (the stored
+order strictly shorter than every order not starting at the start-room goal) and the stored
+``short_path_length`` / ``long_path_length`` (best and worst order). Parameters (window rule, subtasks) come from
 the folder's ``manifest.json`` when present, else from the folder name and the defaults. Every
 violation is reported, located by file and task.
 """
@@ -24,7 +25,7 @@ from vnla_tools.io.jsonfile import read_json
 from vnla_tools.io.tasks import parse_task_json
 from vnla_tools.nav.teacher import teacher_trajectories_batch
 from vnla_tools.tasks.mp_common import Window, window_for
-from vnla_tools.tasks.mp_implicit import on_path
+from vnla_tools.tasks.mp_implicit import goal_on_path, visit_orders
 from vnla_tools.tasks.mp_legs import hop_counts
 from vnla_tools.validate import Problem
 
@@ -60,8 +61,8 @@ def task_episodes(task: dict, task_type: str, n_subtasks: int) -> list[list[list
     """Ordered goal sets of the teacher rollouts a task needs: one per combination (+ implicit long)."""
     combos = [list(c) for c in itertools.product(*goal_lists(task, n_subtasks))]
     sets = [[[g] for g in combo] for combo in combos]
-    if task_type == "implicit":
-        sets += [[[g] for g in reversed(combo)] for combo in combos]
+    if task_type == "implicit":  # every other visiting order (two subtasks: start -> far -> near)
+        sets += [[[combo[i]] for i in order] for combo in combos for order in visit_orders(len(combo))[1:]]
     return sets
 
 
@@ -117,20 +118,39 @@ def task_violations(
 
 
 def _implicit_violations(task: dict, graph: NavGraph, start: int, goals: list[list[int]], rollouts: list) -> list[str]:
+    """Same-room rule, check 4, check 5 and the stored lengths (docs/reference/datasets.md §4, §4.1)."""
     out = []
-    if len(goals[0]) != 1 or len(goals[1]) != 1:
+    if any(len(g) != 1 for g in goals):
         return ["implicit subtasks must have exactly one goal each"]
-    near, far = goals[0][0], goals[1][0]
+    n = len(goals)
     region = task.get("start_region")
-    if task.get("first_end_regions") != [region]:
-        out.append(f"first goal's region {task.get('first_end_regions')} is not the start region {region}")
-    if region in (task.get("second_end_region") or []):
-        out.append(f"second goal lies in the start region {region}")
-    if on_path(graph.next_hop.astype(np.int64), np.array([start]), np.array([far]), np.array([near]))[0]:
-        out.append("first goal lies on the shortest path from the start to the second goal (check 4)")
-    short, long = len(rollouts[0]), len(rollouts[1])
-    if short >= long:
-        out.append(f"start->near->far takes {short} actions, not fewer than start->far->near's {long} (check 5)")
+    if n == 2:
+        regions = [task.get("first_end_regions"), task.get("second_end_region")]
+    else:
+        regions = list(task.get("end_regions_per_subtask") or [None] * n)
+    if regions[0] != [region]:
+        out.append(f"first goal's region {regions[0]} is not the start region {region}")
+    for k, found in enumerate(regions[1:], start=2):
+        if region in (found or []):
+            out.append(f"{'second goal' if n == 2 else f'goal of subtask {k}'} lies in the start region {region}")
+    goal = np.array([[g[0] for g in goals]], dtype=np.int64)
+    if goal_on_path(graph.next_hop, np.array([start]), goal)[0]:
+        out.append(
+            "first goal lies on the shortest path from the start to the second goal (check 4)"
+            if n == 2
+            else "a goal lies on the shortest path from the start to another goal or between two others (check 4)"
+        )
+    lengths = [len(r) for r in rollouts]
+    n_first = len(lengths) // n
+    short, long, other = lengths[0], max(lengths), min(lengths[n_first:])
+    if short > min(lengths[:n_first]):
+        out.append(f"the stored order takes {short} actions, another start-room-first order {min(lengths[:n_first])}")
+    if short >= other:
+        out.append(
+            f"start->near->far takes {short} actions, not fewer than start->far->near's {other} (check 5)"
+            if n == 2
+            else f"the stored order takes {short} actions, not fewer than {other} of an order starting elsewhere (check 5)"
+        )
     if task.get("short_path_length") != short or task.get("long_path_length") != long:
         out.append(
             f"short/long_path_length {task.get('short_path_length')}/{task.get('long_path_length')} "

@@ -1,12 +1,14 @@
-"""Implicit multi-priority tasks of one house (docs/reference/datasets.md §4, v3 generator).
+"""Implicit multi-priority tasks of one house (docs/reference/datasets.md §4, v3 generator; N subtasks §4.1).
 
 Per-house tables: start viewpoint -> start region (last item wins), region -> start region name
 (last item wins), E[r] = items with exactly one path whose end region is r, Regions = sorted keys
 of E. Every item is a start item in file order and runs the budgeted loop of the spec: per
-candidate the draws are ``near = choice(E[R])``, ``r_far = choice(Regions)`` and, unless
-``r_far == R``, ``far = choice(E[r_far])`` and ``U = random()`` (U before any check). Checks in
-order: 4 (near on the stored shortest path start -> far), the path check, the window on the
-start -> near -> far teacher trajectory, 5 (short < long).
+candidate the draws are ``near = choice(E[R])``, then per further subtask ``r = choice(Regions)``
+and, unless ``r == R``, an item ``choice(E[r])``; then the sentence order (two subtasks: ``U =
+random()``; more: a shuffle). Checks in order: 4 (a goal on a stored shortest path it must avoid),
+the path check and the window on the reference order's teacher trajectory, 5 (the reference order
+strictly shorter than every order not starting at the start-room goal). For two subtasks these
+are the spec's near-on-path check, start -> near -> far and short < long.
 
 Each start item draws from its own generator (seeded by seed, scope, scan and the item's position
 in the house).
@@ -18,6 +20,7 @@ house stops at ``cap`` tasks exactly where the sequential loop would.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +41,7 @@ from vnla_tools.tasks.mp_common import (
     Window,
     item_rng,
 )
+from vnla_tools.tasks.mp_explicit import subtask_fields
 from vnla_tools.tasks.mp_legs import start_states
 
 FIRST_BUDGET = 5
@@ -50,6 +54,7 @@ class ImplicitParams:
 
     cap: int = 3000
     window: Window = Window(10, 50, 0)
+    n_subtasks: int = 2
     dedupe: bool = False
     lookahead: int = 24
     items_per_round: int = 256
@@ -103,88 +108,139 @@ def on_path(next_hop: np.ndarray, starts: np.ndarray, targets: np.ndarray, probe
 
 
 def _draw(
-    rng, near_pool: list[int], regions: list[int], ends: dict[int, list[int]], region: int
-) -> tuple[int, int, int, float]:
-    """One candidate's draws in the spec's order; far = -1 when the far region is the start region."""
-    near = rng.choice(near_pool)
-    r_far = rng.choice(regions)
-    if r_far == region:
-        return near, r_far, -1, 0.0
-    far = rng.choice(ends[r_far])
-    return near, r_far, far, rng.random()
+    rng, n_subtasks: int, near_pool: list[int], regions: list[int], ends: dict[int, list[int]], region: int
+) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """One candidate's draws in the spec's order: (items in draw order, items in sentence order).
+
+    The start-room item first, then per further subtask a region and an item of it; a region equal
+    to the start region ends the draws (both tuples empty). Sentence order: for two subtasks one
+    ``U`` (``U >= 0.5``: the start-room sentence first), for more a uniform shuffle.
+    """
+    members = [rng.choice(near_pool)]
+    for _ in range(n_subtasks - 1):
+        drawn = rng.choice(regions)
+        if drawn == region:
+            return (), ()
+        members.append(rng.choice(ends[drawn]))
+    if n_subtasks == 2:
+        texts = members if rng.random() >= 0.5 else members[::-1]
+    else:
+        texts = rng.sample(members, n_subtasks)
+    return tuple(members), tuple(texts)
 
 
-def evaluate(
-    ctx: HouseContext, starts: np.ndarray, headings: np.ndarray, nears: np.ndarray, fars: np.ndarray, window: Window
-):
-    """(reason code, short length, long length) of implicit candidates given as source item indices."""
+def visit_orders(n_subtasks: int) -> np.ndarray:
+    """[n!, n] every visiting order of n goals, lexicographic: the (n-1)! orders starting at goal 0 come first."""
+    return np.array(list(itertools.permutations(range(n_subtasks))), dtype=np.int64)
+
+
+def goal_on_path(next_hop: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Check 4 for candidates ``goals`` [m, n] (column 0 the start-room goal): whether any goal is on a path it must avoid.
+
+    (a) goal 0 on the stored shortest path from the start to any other goal; (b) any goal on the
+    stored shortest path between two other goals, in either direction (none for n = 2).
+    """
+    nh = next_hop.astype(np.int64)
+    n = goals.shape[1]
+    hit = np.zeros(len(goals), dtype=bool)
+    for j in range(1, n):
+        hit |= on_path(nh, starts, goals[:, j], goals[:, 0])
+    for i in range(n):
+        for a, b in itertools.permutations([k for k in range(n) if k != i], 2):
+            hit |= on_path(nh, goals[:, a], goals[:, b], goals[:, i])
+    return hit
+
+
+def _order_lengths(ctx: HouseContext, starts: np.ndarray, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Teacher trajectory length of each visiting order ``goals`` [m, n]; 0 where a leg is unreachable."""
+    code, total = ctx.chain(starts, states, goals, check_paths=False)
+    return np.where(code == 0, total, 0)
+
+
+def evaluate(ctx: HouseContext, starts: np.ndarray, headings: np.ndarray, members: np.ndarray, window: Window):
+    """(reason code, reference order, short length, long length) of implicit candidates.
+
+    ``members`` [m, n]: source item indices in draw order (column 0 the start-room item). The
+    reference order (rows of :func:`visit_orders`' permutations, as [m, n] column indices) is the
+    shortest order starting at the start-room goal (ties: the first in lexicographic order); it
+    takes the path check and the window, and check 5 wants it strictly shorter than every order
+    starting elsewhere. short = its teacher length (the best order's), long = the worst order's.
+    For n = 2 these are the spec's start -> near -> far and start -> far -> near.
+    """
     items = ctx.house.items
-    s = starts
-    near_goal = np.array([items[k].goals[0] for k in nears], dtype=np.int64)
-    far_goal = np.array([items[k].goals[0] for k in fars], dtype=np.int64)
+    s = np.asarray(starts, dtype=np.int64)
     m = len(s)
+    goal = np.array([[items[k].goals[0] for k in row] for row in members], dtype=np.int64).reshape(m, -1)
+    n = goal.shape[1]
     code = np.zeros(m, dtype=np.int64)
-    code[ctx.hops[s, far_goal] < 0] = REASON_CODE[UNREACHABLE]
-    hit = on_path(ctx.graph.next_hop.astype(np.int64), s, far_goal, near_goal)
+    for j in range(1, n):
+        code[(code == 0) & (ctx.hops[s, goal[:, j]] < 0)] = REASON_CODE[UNREACHABLE]
+    hit = goal_on_path(ctx.graph.next_hop, s, goal)
     code = np.where((code == 0) & hit, REASON_CODE[ON_PATH], code)
     states = start_states(ctx.graph, s, headings)
+    orders = visit_orders(n)
+    n_first = len(orders) // n
+    lengths = np.zeros((m, len(orders)), dtype=np.int64)
     todo = np.flatnonzero(code == 0)
-    path_code, short = ctx.chain(s[todo], states[todo], np.stack([near_goal[todo], far_goal[todo]], axis=1))
-    code[todo] = path_code
-    short_all = np.zeros(m, dtype=np.int64)
-    short_all[todo] = short
-    code = np.where((code == 0) & ~window.valid(short_all), REASON_CODE[WINDOW], code)
+    for j in range(n_first):
+        lengths[todo, j] = _order_lengths(ctx, s[todo], states[todo], goal[todo][:, orders[j]])
+    best = np.argmin(lengths[:, :n_first], axis=1)
+    reference = orders[best]
+    code[todo] = ctx.path_code(s[todo], np.take_along_axis(goal, reference, axis=1)[todo])
+    short = lengths[np.arange(m), best]
+    code = np.where((code == 0) & ~window.valid(short), REASON_CODE[WINDOW], code)
     todo = np.flatnonzero(code == 0)
-    long_all = np.zeros(m, dtype=np.int64)
-    _, long_all[todo] = ctx.chain(
-        s[todo], states[todo], np.stack([far_goal[todo], near_goal[todo]], axis=1), check_paths=False
-    )
-    code = np.where((code == 0) & (short_all >= long_all), REASON_CODE[NOT_SHORTER], code)
-    return code, short_all, long_all
+    for j in range(n_first, len(orders)):
+        lengths[todo, j] = _order_lengths(ctx, s[todo], states[todo], goal[todo][:, orders[j]])
+    other = lengths[:, n_first:].min(axis=1)
+    code = np.where((code == 0) & (short >= other), REASON_CODE[NOT_SHORTER], code)
+    return code, reference, short, lengths.max(axis=1)
 
 
 def implicit_task(
-    ctx: HouseContext, start_item: int, near: int, far: int, u: float, short: int, long: int, region: int, name: str
+    ctx: HouseContext,
+    start_item: int,
+    members: tuple[int, ...],
+    texts: tuple[int, ...],
+    short: int,
+    long: int,
+    region: int,
+    name: str,
 ) -> dict:
-    """The task of a valid candidate (no ``instr_id``)."""
+    """The task of a valid candidate (no ``instr_id``); ``members`` in the reference order.
+
+    Two subtasks: the first_/second_ keys of docs/reference/formats.md §5; more: ``*_per_subtask`` lists.
+    """
     graph, items = ctx.graph, ctx.house.items
-    s, n, f = items[start_item], items[near], items[far]
+    s = items[start_item]
+    chosen = [items[k] for k in members]
     state = int(start_states(graph, np.array([s.start]), np.array([s.heading]))[0])
-    path, actions = ctx.replay(s.start, state, [n.goals[0], f.goals[0]])
-    instruction = f"{n.instruction} {f.instruction}" if u >= 0.5 else f"{f.instruction} {n.instruction}"
-    return {
+    path, actions = ctx.replay(s.start, state, [c.goals[0] for c in chosen])
+    task = {
         "scan": ctx.house.scan,
-        "instruction": instruction,
+        "instruction": " ".join(items[k].instruction for k in texts),
         "start_viewpoint": graph.ids[s.start],
         "initial_heading": s.heading,
         "start_region": region,
         "start_region_name": name,
-        "first_goal_viewpoints": [graph.ids[n.goals[0]]],
-        "second_goal_viewpoints": [graph.ids[f.goals[0]]],
-        "first_end_regions": n.end_regions,
-        "first_end_region_name": n.end_region_name,
-        "second_end_region": f.end_regions,
-        "second_end_region_name": f.end_region_name,
-        "first_object_name": n.object_name,
-        "second_object_name": f.object_name,
-        "first_object_indices": n.object_indices,
-        "second_object_indices": f.object_indices,
         "paths": [path],
         "trajectories": [actions],
         "short_path_length": short,
         "long_path_length": long,
-        "source_path_ids": [n.path_id, f.path_id],
+        "source_path_ids": [c.path_id for c in chosen],
     }
+    task.update(subtask_fields(graph, chosen))
+    return task
 
 
 def implicit_tasks(house: House, records: list[tuple]) -> list[dict]:
-    """Task dicts of valid candidates (records = (start, near, far, U, short, long)), in order."""
+    """Task dicts of valid candidates (records = (start item, items in reference order, items in sentence order, short, long))."""
     region_of, name_of, _ = house_tables(house)
     ctx = HouseContext(house)
     out = []
-    for k, near, far, u, short, long in records:
+    for k, members, texts, short, long in records:
         region = region_of[house.items[k].start]
-        out.append(implicit_task(ctx, k, near, far, u, short, long, region, name_of[region]))
+        out.append(implicit_task(ctx, k, members, texts, short, long, region, name_of[region]))
     return out
 
 
@@ -198,7 +254,7 @@ def implicit_house(house: House, params: ImplicitParams, seed: int, scope: str) 
     regions = sorted(ends)
     ctx = HouseContext(house)
     items = house.items
-    seen: set[tuple[int, float, int, int]] = set()
+    seen: set[tuple] = set()
     for first in range(0, len(items), params.items_per_round):
         block = range(first, min(len(items), first + params.items_per_round))
         lookahead = _Lookahead(ctx, region_of, ends, regions, params, seed, scope)
@@ -213,12 +269,12 @@ def implicit_house(house: House, params: ImplicitParams, seed: int, scope: str) 
             while not walk.done:
                 if position == len(lookahead.results[k]):
                     lookahead.extend(k)  # only with dedupe: duplicates changed the budget path
-                near, far, u, code, short, long = lookahead.results[k][position]
+                drawn, members, texts, code, short, long = lookahead.results[k][position]
                 position += 1
                 outcome.candidates += 1
                 valid = code == 0
                 if valid and params.dedupe:
-                    key = (items[k].start, items[k].heading, items[near].goals[0], items[far].goals[0])
+                    key = (items[k].start, items[k].heading, *(items[j].goals[0] for j in drawn))
                     if key in seen:
                         valid, code = False, REASON_CODE[DUPLICATE]
                     seen.add(key)
@@ -226,7 +282,7 @@ def implicit_house(house: House, params: ImplicitParams, seed: int, scope: str) 
                 if not valid:
                     outcome.removed[CODE_REASON[code]] += 1
                     continue
-                outcome.records.append((k, near, far, u, short, long))
+                outcome.records.append((k, members, texts, short, long))
                 if len(outcome.records) >= params.cap:
                     return outcome
     return outcome
@@ -271,25 +327,29 @@ class _Lookahead:
         self.results[k].extend(self._evaluate([k])[k])
 
     def _evaluate(self, keys: list[int]) -> dict[int, list[tuple]]:
-        """``lookahead`` fresh candidates per start item: (near, far, U, code, short, long)."""
+        """``lookahead`` fresh candidates per start item: (drawn items, reference-order items, sentence-order items, code, short, long)."""
         items = self.ctx.house.items
+        n = self.params.n_subtasks
         draws = []
         for k in keys:
             region = self.region_of[items[k].start]
             for _ in range(self.params.lookahead):
-                draws.append((k,) + _draw(self.rngs[k], self.ends[region], self.regions, self.ends, region))
-        real = [j for j, d in enumerate(draws) if d[3] >= 0]
+                draws.append((k,) + _draw(self.rngs[k], n, self.ends[region], self.regions, self.ends, region))
+        real = [j for j, d in enumerate(draws) if d[1]]
         code = np.full(len(draws), REASON_CODE[SAME_REGION], dtype=np.int64)
         short = np.zeros(len(draws), dtype=np.int64)
         long = np.zeros(len(draws), dtype=np.int64)
+        reference = np.tile(np.arange(n), (len(draws), 1))
         if real:
             sel = [draws[j] for j in real]
             starts = np.array([items[d[0]].start for d in sel], dtype=np.int64)
             headings = np.array([items[d[0]].heading for d in sel])
-            nears = np.array([d[1] for d in sel], dtype=np.int64)
-            fars = np.array([d[3] for d in sel], dtype=np.int64)
-            code[real], short[real], long[real] = evaluate(self.ctx, starts, headings, nears, fars, self.params.window)
+            members = np.array([d[1] for d in sel], dtype=np.int64)
+            code[real], reference[real], short[real], long[real] = evaluate(
+                self.ctx, starts, headings, members, self.params.window
+            )
         out: dict[int, list[tuple]] = {k: [] for k in keys}
-        for j, d in enumerate(draws):
-            out[d[0]].append((d[1], d[3], d[4], int(code[j]), int(short[j]), int(long[j])))
+        for j, (k, drawn, texts) in enumerate(draws):
+            ordered = tuple(drawn[i] for i in reference[j]) if drawn else drawn
+            out[k].append((drawn, ordered, texts, int(code[j]), int(short[j]), int(long[j])))
         return out

@@ -71,8 +71,6 @@ class MpOptions:
             raise DataError(f"unknown type '{self.task_type}' (expected one of {', '.join(MP_TYPES)})", field="type")
         if self.n_subtasks < 2:
             raise DataError("a multi-priority task needs at least 2 subtasks", field="subtasks")
-        if self.n_subtasks != 2 and self.task_type == "implicit":
-            raise DataError("implicit tasks have exactly 2 subtasks (near and far)", field="subtasks")
         if self.pairing not in PAIRINGS:
             raise DataError(
                 f"unknown pairing '{self.pairing}' (expected one of {', '.join(PAIRINGS)})", field="pairing"
@@ -188,8 +186,8 @@ def load_graphs_for(
 def _house_job(args: tuple[House, MpOptions, str]) -> HouseOutcome:
     house, options, scope = args
     if options.task_type == "implicit":
-        window = window_for("implicit", 2, options.window_counts_final_stop, options.window)
-        implicit = ImplicitParams(cap=options.cap, window=window, dedupe=options.dedupe)
+        window = window_for("implicit", options.n_subtasks, options.window_counts_final_stop, options.window)
+        implicit = ImplicitParams(cap=options.cap, window=window, n_subtasks=options.n_subtasks, dedupe=options.dedupe)
         return implicit_house(house, implicit, options.seed, scope)
     window = window_for("explicit", options.n_subtasks, options.window_counts_final_stop, options.window)
     params = ExplicitParams(options.n_subtasks, options.cap, window, options.pairing, options.max_candidates)
