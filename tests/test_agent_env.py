@@ -100,3 +100,51 @@ def test_teacher_policy_rollout_reaches_every_goal_and_asks_within_budget():
     rollout(batch, RolloutMode("random-walk", "first"), torch.Generator(), np.random.default_rng(0))
     assert [len(s) for s in batch.ask_steps] == batch.ask_budget.tolist()
     assert all(len(a) == 25 and END not in a for a in batch.actions)
+
+
+def implicit_batch(goal_sets, start, task_type="implicit"):
+    graph = corridor_graph()
+    task = AgentTask("1", "corridor", start, 0.0, "find it .", goal_sets, (5,), ("a",), task_type)
+    return EpisodeBatch(
+        BatchSimulator({"corridor": graph}),
+        ConstantFeatures(),
+        [task],
+        np.array([30]),
+        EnvSettings(),
+        np.random.default_rng(0),
+    )
+
+
+def test_implicit_three_subtasks_switch_in_any_order_and_replan():
+    # stored plan v0, v6, v4; the agent steps from v3 onto v4 first
+    batch = implicit_batch((("v0",), ("v6",), ("v4",)), "v3")
+    assert batch.current_goals()[0, 0] == 0
+    batch.step(np.array([FORWARD]))
+    assert batch.subtask.tolist() == [1] and batch.switched.tolist() == [True]
+    # v4 reached; from there v6 then v0 (2 + 6 edges) beats v0 then v6 (4 + 6)
+    assert batch.goals[0, :, 0].tolist() == [4, 6, 0]
+    assert batch.path_nodes[0, 1, 0, :3].tolist() == [3, 4, 5]  # start paths move with their goals
+    assert batch.nav_targets().tolist() == [FIRST_GOAL]
+    batch.step(np.array([FIRST_GOAL]))
+    batch.step(np.array([FORWARD]))
+    batch.step(np.array([FORWARD]))
+    assert batch.subtask.tolist() == [2] and batch.current_goals()[0, 0] == 0
+    # standing on a reached goal again changes nothing
+    batch.step(np.array([FIRST_GOAL]))
+    assert batch.subtask.tolist() == [2]
+
+
+def test_out_of_order_arrival_keeps_the_plan_on_a_tie():
+    batch = implicit_batch((("v1",), ("v7",), ("v4",)), "v3")
+    batch.step(np.array([FORWARD]))
+    assert batch.goals[0, :, 0].tolist() == [4, 7, 1]  # v7 then v1 ties v1 then v7 (9 edges): the plan's order
+
+
+def test_explicit_and_two_subtask_implicit_tasks_keep_their_order():
+    for goal_sets, task_type in (
+        ((("v0",), ("v6",), ("v4",)), "explicit"),
+        ((("v0",), ("v4",)), "implicit"),
+    ):
+        batch = implicit_batch(goal_sets, "v3", task_type)
+        batch.step(np.array([FORWARD]))
+        assert batch.subtask.tolist() == [0] and batch.goals[0, :, 0].tolist() == [int(g[0][1]) for g in goal_sets]

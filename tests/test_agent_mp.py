@@ -28,6 +28,7 @@ def root(tmp_path_factory):
     generate_mp(root, MpOptions(task_type="explicit", cap=40, eval_size=12), progress=False)
     generate_mp(root, MpOptions(task_type="implicit", cap=40, eval_size=12), progress=False)
     generate_mp(root, MpOptions(task_type="explicit", n_subtasks=3, cap=20, eval_size=8), progress=False)
+    generate_mp(root, MpOptions(task_type="implicit", n_subtasks=3, cap=40, eval_size=12), progress=False)
     return root
 
 
@@ -50,7 +51,12 @@ def teacher_run(root, tmp_path, folder, **extra):
 
 @pytest.mark.parametrize(
     "folder, task_type, n_sub",
-    [("explicit", "explicit", 2), ("implicit", "implicit", 2), ("explicit_3", "explicit", 3)],
+    [
+        ("explicit", "explicit", 2),
+        ("implicit", "implicit", 2),
+        ("explicit_3", "explicit", 3),
+        ("implicit_3", "implicit", 3),
+    ],
 )
 def test_teacher_completes_every_subtask_through_the_evaluator(root, tmp_path, folder, task_type, n_sub):
     metrics, episodes = teacher_run(root, tmp_path, folder)
@@ -78,24 +84,27 @@ def test_teacher_trajectories_match_the_generator(root, tmp_path):
         assert len(row.actions) == items[row.task_id].traj_lengths[0]
 
 
-def test_implicit_teacher_step_savings_equal_long_path_minus_its_steps(root, tmp_path):
-    """Generator/evaluator consistency: per task, savings = (long_path_length - 1) - steps, steps = short_path_length."""
-    metrics, episodes = teacher_run(root, tmp_path, "implicit")
+@pytest.mark.parametrize("folder", ["implicit", "implicit_3"])
+def test_implicit_teacher_step_savings_equal_long_path_minus_its_steps(root, tmp_path, folder):
+    """Generator/evaluator consistency: per task, savings = (long_path_length - (N - 1)) - steps, steps = short_path_length."""
+    metrics, episodes = teacher_run(root, tmp_path, folder)
     scored = per_episode(episodes)
     steps = scored["steps"].to_numpy()
+    drop = episodes["n_subtasks"].to_numpy() - 1  # every teacher stop but the last
     assert (
         steps == episodes["short_path_length"].to_numpy()
     ).all()  # the marker costs a step like the generator's stop
     savings = scored["long_steps"].to_numpy() - steps
-    assert (savings == episodes["long_path_length"].to_numpy() - 1 - steps).all()
+    assert (savings == episodes["long_path_length"].to_numpy() - drop - steps).all()
     assert (savings > 0).all()
     assert metrics["successful_step_savings"] == pytest.approx(savings.mean())
     assert metrics["wrong_order_success_rate"] == 0.0
+    assert metrics["correct_and_wrong_order_success_rate"] == 1.0
     # compat (the MP code): no marker step, so savings are exactly long - short
-    compat, episodes_c = teacher_run(root, tmp_path, "implicit", first_goal="compat", nav_classes=[0, 1, 2, 3, 4, 5, 6])
+    compat, episodes_c = teacher_run(root, tmp_path, folder, first_goal="compat", nav_classes=[0, 1, 2, 3, 4, 5, 6])
     steps_c = per_episode(episodes_c)["steps"].to_numpy()
     assert compat["task_success_rate"] == 1.0
-    assert (steps_c == episodes_c["short_path_length"].to_numpy() - 1).all()
+    assert (steps_c == episodes_c["short_path_length"].to_numpy() - drop).all()
     assert compat["successful_step_savings"] == pytest.approx(
         (episodes_c["long_path_length"] - episodes_c["short_path_length"]).mean()
     )
@@ -141,9 +150,9 @@ def test_task_files_vocabulary_and_config_checks(root, tmp_path):
     assert file_task_kind("x/asknav_test_seen.json", "asknav") == "asknav"
     vocab = AgentData(root, mp_config(tmp_path, "explicit")).build_vocab()
     assert "first" in vocab.index and "then" in vocab.index
-    for good in (None, "explicit", "implicit", "noroom", "explicit_3", "noroom_4"):
+    for good in (None, "explicit", "implicit", "noroom", "explicit_3", "implicit_3", "noroom_4"):
         check_mp_tasks(good)
-    for bad in ("implicit_3", "explicit_1", "mp", 3):
+    for bad in ("implicit_1", "explicit_1", "mp", 3):
         with pytest.raises(DataError):
             check_mp_tasks(bad)
 
@@ -244,3 +253,19 @@ def test_mixed_training_split_draws_original_and_mp_episodes_at_the_ratio(root, 
         mp_config(tmp_path, "explicit", mix_original=1.0)
     with pytest.raises(DataError, match="multi-priority config"):
         load_config("cpu_default", {"mix_original": 0.5})
+
+
+def test_n_subtask_implicit_items_become_any_order_tasks(root):
+    from vnla_tools.agent.evaluator import config_for_tasks
+    from vnla_tools.agent.multipriority import any_order
+
+    path = mp_task_file(root, "implicit_3", "train")
+    items = json.loads(path.read_text())
+    tasks = load_tasks(path)
+    assert len(tasks) == len(items) > 0
+    for item, task in zip(items, tasks):
+        assert task.task_type == "implicit" and any_order(task)
+        assert [list(g) for g in task.goal_sets] == item["goal_viewpoints_per_subtask"]
+        assert task.extra == {k: item[k] for k in ("short_path_length", "long_path_length")}
+    assert not any(any_order(t) for t in load_tasks(mp_task_file(root, "implicit", "train")))
+    assert config_for_tasks(path) == ("cpu_mp_implicit_3", "implicit (3 subtasks)")

@@ -302,3 +302,43 @@ def test_check_trajectory_edges() -> None:
     ghost["trajectory"] = ["v0", "nowhere"]
     with pytest.raises(DataError, match="nowhere"):
         check_trajectory_edges(table([ghost]), graphs)
+
+
+def implicit_three_rows():
+    goals = [vps(4), vps(8), vps(1)]  # stored (best) order 4, 8, 1
+    kw = dict(task_type="implicit", short_path_length=20, long_path_length=30, rooms=MP_ROOMS)
+    return [
+        episode(G, vps(6, 5, 4, 5, 6, 7, 8, 7, 6, 5, 4, 3, 2, 1), goals, task_id="correct", **kw),
+        episode(G, vps(6, 7, 8, 7, 6, 5, 4, 3, 2, 1, 2, 3, 4), goals, task_id="wrong", **kw),
+        episode(G, vps(6, 7, 8, 7, 6, 5, 4), goals, task_id="partial", **kw),
+    ]
+
+
+def test_implicit_three_subtask_metrics() -> None:
+    m = summarize(table(implicit_three_rows()), radius=0.5)
+    assert m["task_type"] == "implicit" and m["n_subtasks"] == 3
+    assert m["correct_order_success_rate"] == pytest.approx(1 / 3)  # stops at the stored last goal, others passed
+    assert m["wrong_order_success_rate"] == pytest.approx(1 / 3)  # every goal reached, stops at another one
+    assert m["correct_and_wrong_order_success_rate"] == pytest.approx(2 / 3)
+    assert m["correct_order_longer_steps"] == 28  # long_path_length - (3 - 1)
+    assert m["successful_step_savings"] == pytest.approx(28 - 13)
+    assert m["correct_order_expected_steps"] == pytest.approx(0.5 * 18 + 0.5 * 28)
+    assert m["wrong_order_actual_steps"] == 12 and m["wrong_order_shorter_steps"] == 18
+    # w1: stop to the nearest non-final goal; w2: the final goal's oracle error
+    assert m["wrong_first_nav_error"] == pytest.approx((3 + 0 + 0) / 3)
+    assert m["wrong_second_nav_error"] == pytest.approx((0 + 0 + 3) / 3)
+
+
+def test_any_order_completion_steps() -> None:
+    from vnla_tools.metrics import any_order_completion_steps
+
+    hit = np.array([[0, 1, 0, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], dtype=bool)
+    assert any_order_completion_steps(hit) == [1, 3, 4]
+    assert any_order_completion_steps(hit[[2, 0, 1]]) == [4, 1, 3]  # another order, same steps
+    passed = hit.copy()
+    passed[2] = [0, 0, 1, 0, 0]  # every goal reached, the stop at none: the last reached is not completed
+    assert any_order_completion_steps(passed) == [1, -1, 2]
+    back = passed.copy()
+    back[0, 4] = True  # ...unless the agent stops at a goal again
+    assert any_order_completion_steps(back) == [4, 3, 2]
+    assert any_order_completion_steps(np.zeros((3, 4), dtype=bool)) == [-1, -1, -1]

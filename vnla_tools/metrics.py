@@ -162,6 +162,24 @@ def ordered_completion_steps(hit: np.ndarray) -> list[int]:
     return done
 
 
+def any_order_completion_steps(hit: np.ndarray) -> list[int]:
+    """Completion step of each subtask done in any order, -1 where not (implicit tasks with N >= 3).
+
+    The subtask whose goal the agent stops within r of (the last in priority order if several)
+    completes at T; every other one at its first step within r. Without such a stop, the goal
+    reached last (by first arrival) is not completed when every goal was reached: all complete
+    exactly when every goal was reached and the agent stops at one of them.
+    """
+    n, length = hit.shape
+    done = [int(np.argmax(row)) if row.any() else -1 for row in hit]
+    stopped = np.flatnonzero(hit[:, length - 1])
+    if len(stopped):
+        done[int(stopped[-1])] = length - 1
+    elif min(done) >= 0:
+        done[int(np.argmax(done))] = -1
+    return done
+
+
 def _ordered_shortest(graph: NavGraph, start: str, goals: Sequence[Sequence[str]]) -> list[float]:
     """Shortest length start -> G_1 -> ... -> G_m for every m (goal sets, min over their members)."""
     lengths: list[float] = []
@@ -225,8 +243,6 @@ def _score_row(
     n_sub = int(row["n_subtasks"])
     if n_sub < 1 or (task_type in ORIGINAL_TYPES and n_sub != 1) or (task_type not in ORIGINAL_TYPES and n_sub < 2):
         raise DataError(f"{_where(row)}: n_subtasks {n_sub} does not fit task_type {task_type}", field="n_subtasks")
-    if task_type in IMPLICIT_TYPES and n_sub != 2:
-        raise DataError(f"{_where(row)}: implicit tasks have exactly 2 subtasks, got {n_sub}", field="n_subtasks")
     steps_len = _floats(row["step_lengths"], row, "step_lengths", last)
     goal_dists = list(row["goal_dists"])
     if len(goal_dists) != n_sub:
@@ -301,16 +317,19 @@ def _score_row(
     rec["task_success"] = task_success
 
     if task_type in IMPLICIT_TYPES:
-        short, long = int(row["short_path_length"]) - 1, int(row["long_path_length"]) - 1
+        # every teacher stop but the last dropped (one for two subtasks), to compare with agent steps
+        short, long = int(row["short_path_length"]) - (n_sub - 1), int(row["long_path_length"]) - (n_sub - 1)
         if short < 0 or long < 0:
             raise DataError(
                 f"{_where(row)}: implicit task without short/long teacher path lengths", field="short_path_length"
             )
-        w1, w2 = float(gd[0, last]), float(gd[1].min())
+        # w1: the stop's distance to the nearest goal of a non-final subtask; w2: the final goal's oracle error
+        w1, w2 = float(gd[:-1, last].min()), float(gd[-1].min())
+        every_goal = bool(hit.any(axis=1).all())
         rec.update(
             wrong_first_nav_error=w1,
             wrong_second_nav_error=w2,
-            wrong_order_success=bool(not rec["success"] and opts.within(w1) and opts.within(w2)),
+            wrong_order_success=bool(not rec["success"] and opts.within(w1) and every_goal),
             short_steps=short,
             long_steps=long,
         )

@@ -8,11 +8,17 @@ targets, ask rules, forward reinterpretation, subtask switching) is vectorised o
 
 Multi-priority handling (docs/reference/oracles.md §6) works for any number of subtasks: ``goals`` is
 [B, S, G] and ``subtask`` [B] points at the current goal set; after every step an episode standing
-exactly on a goal of a non-final subtask switches to the next one.
+exactly on a goal of a non-final subtask switches to the next one. Any-order episodes (implicit
+tasks with three or more subtasks, :func:`vnla_tools.agent.multipriority.any_order`) keep their
+goal sets as a visiting plan, the stored best order at first: rows before ``subtask`` are reached,
+the rest are the goals not yet reached. Standing exactly on a goal of a later row also counts: that
+row moves into the current slot and the remaining rows are re-ordered by the shortest total graph
+distance from there (ties keep the earlier plan).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +29,7 @@ import torch
 from vnla_tools.agent.advisor import lookahead, sim_to_agent
 from vnla_tools.agent.ask_teacher import AskThresholds, ask_teacher
 from vnla_tools.agent.config import AgentConfig
+from vnla_tools.agent.multipriority import any_order
 from vnla_tools.agent.tasks import AgentTask, help_budgets
 from vnla_tools.agent.verbalize import verbalize
 from vnla_tools.nav.actions import END, FIRST_GOAL, IGNORE, agent_to_sim
@@ -100,6 +107,7 @@ class EpisodeBatch:
             for s, goal_set in enumerate(task.goal_sets):
                 self.goals[row, s, : len(goal_set)] = [graph.ix(v) for v in goal_set]
         self.n_subtasks = np.array([len(t.goal_sets) for t in tasks], dtype=np.intp)
+        self.any_order = np.array([any_order(t) for t in tasks], dtype=bool)
         self.subtask = np.zeros(b, dtype=np.intp)
         self.init_viewpoint = sim.viewpoint_ix.copy()
         self.path_nodes = self._start_paths(graphs)
@@ -288,13 +296,47 @@ class EpisodeBatch:
         self._switch_subtasks()
 
     def _switch_subtasks(self) -> None:
-        """Move to the next goal set where the viewpoint is exactly a goal of a non-final subtask."""
+        """Move to the next goal set where the viewpoint is exactly a goal of a non-final subtask
+        (any-order episodes: of any goal set not reached yet, see the module docstring)."""
         non_final = self.subtask < self.n_subtasks - 1
         self._current_goals = self.goals[self.rows, self.subtask]
         self.switched = non_final & self.at_goal()
+        if self.any_order.any():
+            self._reach_out_of_order(non_final & ~self.switched & self.any_order)
         if self.switched.any():
             self.subtask = self.subtask + self.switched
             self._current_goals = self.goals[self.rows, self.subtask]
+
+    def _reach_out_of_order(self, rows: np.ndarray) -> None:
+        """For ``rows`` standing exactly on a goal of a later goal set: bring that set into the current
+        slot, re-plan the rest from here and mark the row switched."""
+        here = self.sim.viewpoint_ix
+        slots = np.arange(self.goals.shape[1])
+        later = (slots[None, :] > self.subtask[:, None]) & (slots[None, :] < self.n_subtasks[:, None])
+        on = (self.goals == here[:, None, None]).any(axis=2) & later & rows[:, None]
+        graphs = self.sim.tables.graphs
+        for r in np.flatnonzero(on.any(axis=1)).tolist():
+            current, reached = int(self.subtask[r]), int(np.argmax(on[r]))
+            plan = list(range(self.goals.shape[1]))
+            plan[current], plan[reached] = reached, current
+            rest = plan[current + 1 : int(self.n_subtasks[r])]
+            distances = graphs[self.scans[r]].distances
+            best = min(itertools.permutations(rest), key=lambda order: self._plan_length(distances, r, reached, order))
+            plan[current + 1 : int(self.n_subtasks[r])] = best
+            self.goals[r] = self.goals[r, plan]
+            self.path_nodes[r] = self.path_nodes[r, plan]
+            self.switched[r] = True
+
+    def _plan_length(self, distances: np.ndarray, row: int, start_slot: int, order: Sequence[int]) -> float:
+        """Shortest graph distance from goal set ``start_slot`` through the goal sets ``order`` (nearest members)."""
+        goals = self.goals[row]
+        frontier = goals[start_slot][goals[start_slot] >= 0]
+        cost = np.zeros(len(frontier))
+        for slot in order:
+            members = goals[slot][goals[slot] >= 0]
+            cost = (cost[:, None] + distances[np.ix_(frontier, members)]).min(axis=0)
+            frontier = members
+        return float(cost.min())
 
     @property
     def done(self) -> bool:

@@ -25,7 +25,7 @@ from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.config import DEFAULT_CONFIG, AgentConfig, config_names, load_config
 from vnla_tools.agent.data import AgentData
 from vnla_tools.agent.env import EnvSettings, EpisodeBatch
-from vnla_tools.agent.multipriority import ordered_completion
+from vnla_tools.agent.multipriority import subtask_completion
 from vnla_tools.agent.rollout import ASK_POLICIES, NAV_POLICIES, Rollout, RolloutMode
 from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.agent.vocab import build_vocab, read_vocab, subgoal_vocab
@@ -116,7 +116,7 @@ def episode_row(
         "reference_dists": graph.distances[traj_arr][:, ref].tolist(),
         "short_path_length": int(task.extra.get("short_path_length", -1)),
         "long_path_length": int(task.extra.get("long_path_length", -1)),
-        "subtask_completion": ordered_completion(goal_dists, scoring),
+        "subtask_completion": subtask_completion(task, goal_dists, scoring),
     }
 
 
@@ -356,7 +356,12 @@ def config_for_tasks(path: Path) -> tuple[str, str]:
     if "goal_viewpoints_per_subtask" in item:
         n = int(item.get("num_subtasks") or len(item["goal_viewpoints_per_subtask"]))
         rooms = item.get("end_region_name_per_subtask") or []
-        task_type = "explicit" if rooms and all(rooms) and not Path(path).name.startswith("noroom_") else "noroom"
+        if "long_path_length" in item:
+            task_type = "implicit"
+        elif rooms and all(rooms) and not Path(path).name.startswith("noroom_"):
+            task_type = "explicit"
+        else:
+            task_type = "noroom"
         name = f"cpu_mp_{task_type}_{n}"
         if name not in config_names():
             raise DataError(f"no shipped config for {n}-subtask {task_type} tasks; choose one with --config", path=path)

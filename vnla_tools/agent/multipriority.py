@@ -6,11 +6,11 @@ observation, advisor look-ahead across a switch); this module holds what is spec
 multi-priority *data* and *runs*:
 
 - where a config's task files are (``mp_tasks``: ``explicit``, ``implicit``, ``noroom``,
-  ``explicit_3``, ... = the folder ``<root>/mp/<mp_tasks>/`` that ``vnla gen-mp`` wrote, files
+  ``explicit_3``, ``implicit_3``, ... = the folder ``<root>/mp/<mp_tasks>/`` that ``vnla gen-mp`` wrote, files
   ``asknav_<split>.json`` or, for NoRoom, ``noroom_<split>.json``);
 - the vocabulary words the instructions add (``first``, ``then``);
 - the validation score a multi-priority run selects on (``both_succeed_rate``);
-- per-episode subtask completion in priority order;
+- per-episode subtask completion (in priority order; in any order for implicit tasks with three or more subtasks);
 - mixed original + multi-priority training sets (``mix_original``, the fork's ``combine_datasets.py``).
 """
 
@@ -23,22 +23,24 @@ from typing import Any
 
 import numpy as np
 
+from vnla_tools.agent.tasks import AgentTask
 from vnla_tools.errors import DataError
 from vnla_tools.io.dataroot import DataRoot
 from vnla_tools.io.tasks import resolve_task_file
-from vnla_tools.metrics import MetricOptions, ordered_completion_steps
+from vnla_tools.metrics import MetricOptions, any_order_completion_steps, ordered_completion_steps
 
 MP_TOKENS = ("first", "then")
 _MP_FOLDER = re.compile(r"^(explicit|implicit|noroom)(_([3-9]|[1-9][0-9]+))?$")
 
 
 def check_mp_tasks(value: Any) -> None:
-    """``mp_tasks`` must be None or a gen-mp folder name (``explicit``, ``implicit``, ``noroom``, ``explicit_3``...)."""
+    """``mp_tasks`` must be None or a gen-mp folder name (``explicit``, ``implicit``, ``noroom``, ``explicit_3``, ``implicit_3``...)."""
     if value is None:
         return
-    if not isinstance(value, str) or not _MP_FOLDER.match(value) or value.startswith("implicit_"):
+    if not isinstance(value, str) or not _MP_FOLDER.match(value):
         raise DataError(
-            f"mp_tasks '{value}' is not explicit, implicit, noroom or explicit_N / noroom_N (N >= 3)", field="mp_tasks"
+            f"mp_tasks '{value}' is not explicit, implicit, noroom or explicit_N / implicit_N / noroom_N (N >= 3)",
+            field="mp_tasks",
         )
 
 
@@ -74,6 +76,15 @@ def selection_score(metrics: dict[str, Any]) -> float:
     return float("nan")
 
 
+def any_order(task: AgentTask) -> bool:
+    """Whether the agent may complete a task's subtasks in any order: implicit tasks with three or more subtasks.
+
+    Two-subtask implicit tasks keep the dissertation's oracle (near goal, then far goal) and their
+    completion in priority order, so their runs are those of the original setup.
+    """
+    return task.task_type == "implicit" and len(task.goal_sets) > 2
+
+
 def ordered_completion(goal_dists: Sequence[Sequence[float]], scoring: MetricOptions) -> list[int]:
     """Step at which each subtask was completed in priority order, -1 where it was not.
 
@@ -82,6 +93,14 @@ def ordered_completion(goal_dists: Sequence[Sequence[float]], scoring: MetricOpt
     """
     done = ordered_completion_steps(scoring.within(np.asarray(goal_dists, dtype=np.float64)))
     return done + [-1] * (len(goal_dists) - len(done))
+
+
+def subtask_completion(task: AgentTask, goal_dists: Sequence[Sequence[float]], scoring: MetricOptions) -> list[int]:
+    """Step at which each subtask was completed, -1 where it was not: in any order for :func:`any_order`
+    tasks (:func:`vnla_tools.metrics.any_order_completion_steps`), else in priority order."""
+    if any_order(task):
+        return any_order_completion_steps(scoring.within(np.asarray(goal_dists, dtype=np.float64)))
+    return ordered_completion(goal_dists, scoring)
 
 
 def mix_training_tasks(

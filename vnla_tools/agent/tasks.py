@@ -79,15 +79,19 @@ def subtask_goal_sets(item: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
 def n_subtask_task(item: dict[str, Any], kind: str = "asknav") -> AgentTask:
     """An :class:`AgentTask` from an N-subtask item (``*_per_subtask`` keys).
 
-    Task type ``explicit`` (``noroom_mp`` for kind ``noroom`` or empty room names); time-budget key =
+    Task type ``implicit`` for an item with ``long_path_length`` (its teacher lengths in ``extra``),
+    else ``explicit`` (``noroom_mp`` for kind ``noroom`` or empty room names); time-budget key =
     (start room, room of each subtask) or, for NoRoom, (start room, object of each subtask) —
     docs/reference/oracles.md §5's MP keys extended to N.
     """
     rooms = list(item["end_region_name_per_subtask"])
-    roomless = kind == "noroom" or not all(rooms)
+    implicit = "long_path_length" in item
+    roomless = not implicit and (kind == "noroom" or not all(rooms))
     key = (item["start_region_name"], *(item["object_name_per_subtask"] if roomless else rooms))
     lengths = tuple(len(t) for t in item.get("trajectories", []))
-    return transformed_task(item, subtask_goal_sets(item), lengths, tuple(key), "noroom_mp" if roomless else "explicit")
+    task_type = "implicit" if implicit else "noroom_mp" if roomless else "explicit"
+    extra: dict[str, Any] = {k: item[k] for k in ("short_path_length", "long_path_length") if k in item}
+    return transformed_task(item, subtask_goal_sets(item), lengths, tuple(key), task_type, extra)
 
 
 def tasks_from_items(items: Sequence[dict[str, Any]], kind: str = "asknav") -> list[AgentTask]:
