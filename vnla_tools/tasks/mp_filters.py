@@ -118,7 +118,7 @@ def task_violations(
 
 
 def _implicit_violations(task: dict, graph: NavGraph, start: int, goals: list[list[int]], rollouts: list) -> list[str]:
-    """Same-room rule, check 4, check 5 and the stored lengths (docs/reference/datasets.md §4, §4.1)."""
+    """Same-room rule, check 4, check 5 and the stored lengths (docs/reference/datasets.md §4)."""
     out = []
     if any(len(g) != 1 for g in goals):
         return ["implicit subtasks must have exactly one goal each"]

@@ -1,4 +1,4 @@
-"""Implicit multi-priority tasks of one house (docs/reference/datasets.md §4, v3 generator; N subtasks §4.1).
+"""Implicit multi-priority tasks of one house (docs/reference/datasets.md §4: the v3 generator and its N-subtask extension).
 
 Per-house tables: start viewpoint -> start region (last item wins), region -> start region name
 (last item wins), E[r] = items with exactly one path whose end region is r, Regions = sorted keys
