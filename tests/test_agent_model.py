@@ -162,7 +162,7 @@ def test_config_is_typed_frozen_and_round_trips_to_the_flat_file_form():
     flat = com.to_dict()
     assert list(flat)[-1] == "name" and list(flat)[:2] == ["task_kind", "no_room"]
     assert flat["nav_classes"] == [0, 1, 2, 3, 4, 5] and isinstance(com.model.nav_classes, tuple)
-    assert flat["com"] == {"variant": "com", "norm": "pmi", "hidden_sizes": [256, 128]}
+    assert flat["com"] == {"variant": "com", "norm": "pmi", "hidden_sizes": [256, 128], "output": "mean"}
     assert com.com.settings is not None and com.com.settings.hidden_sizes == (256, 128)
     assert AgentConfig.from_dict(flat) == com
     with pytest.raises(dataclasses.FrozenInstanceError):

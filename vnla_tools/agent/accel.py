@@ -11,7 +11,7 @@ given seed are unchanged.
   gradient scaler, CUDA only); losses, softmaxes for sampling and the ask teacher stay float32.
 - ``compile``: the decoder step goes through ``torch.compile``; any failure, at compile time or at
   a call, falls back to the eager function with one warning (:class:`CompiledOrEager`).
-- :func:`flush_denormals`: every training and evaluation flushes subnormal floats to zero.
+- :class:`flushed_denormals`: every training and evaluation flushes subnormal floats to zero.
 """
 
 from __future__ import annotations
@@ -59,15 +59,30 @@ class AccelOptions:
         return asdict(self)
 
 
-def flush_denormals() -> None:
-    """Flush subnormal floats (|x| < 1.2e-38) to zero in this process, as GPUs do by default.
+def _flushing() -> bool:
+    """Whether this process flushes subnormal floats now (torch has no getter: a subnormal product tells)."""
+    return bool((torch.tensor([1e-39], dtype=torch.float32) * 1.0).item() == 0.0)
+
+
+class flushed_denormals(contextlib.ContextDecorator):  # noqa: N801 - used as a decorator, like contextmanager
+    """Flush subnormal floats (|x| < 1.2e-38) to zero inside, as GPUs do; restore the previous mode after.
 
     On CPU, arithmetic on subnormals is microcoded and tens of times slower. The COM module's
     sigmoid detection scores for objects out of view reach them, which doubled a COM training
     iteration; flushed, results change only in those values (losses move by about 1e-9), and a run
     whose tensors never hold subnormals (the baseline) is unchanged bit for bit.
     """
-    torch.set_flush_denormal(True)
+
+    def __init__(self) -> None:
+        self._before: list[bool] = []  # one entry per active use (a decorated function may re-enter)
+
+    def __enter__(self) -> flushed_denormals:
+        self._before.append(_flushing())
+        torch.set_flush_denormal(True)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        torch.set_flush_denormal(self._before.pop())
 
 
 def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager:

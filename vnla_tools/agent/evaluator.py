@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from vnla_tools.agent.accel import flush_denormals
+from vnla_tools.agent.accel import flushed_denormals
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint
 from vnla_tools.agent.com_module import detection_report
 from vnla_tools.agent.config import DEFAULT_CONFIG, AgentConfig, config_names, load_config
@@ -233,6 +233,7 @@ def checkpoint_for(run_dir: Path, split: str, name: str | None = None) -> Path:
     return path if path.exists() else folder / "last.pt"
 
 
+@flushed_denormals()
 def evaluate(
     root: DataRoot,
     config: AgentConfig,
@@ -265,7 +266,6 @@ def evaluate(
         base = run_dir / "eval" if run_dir is not None else Path("runs") / "eval"
         out_dir = base / f"{split}_{policy}_{ask_policy}"
     check_output_dir(out_dir, what="evaluation output folder")
-    flush_denormals()
     data = AgentData(root, config, _task_files(split, tasks_file))
     data.load_scans([split])
     dev = torch.device(device)

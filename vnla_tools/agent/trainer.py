@@ -41,7 +41,7 @@ from vnla_tools.agent.accel import (
     autocast,
     compile_decoder,
     device_features,
-    flush_denormals,
+    flushed_denormals,
     grad_scaler,
 )
 from vnla_tools.agent.checkpoint import build_model, load_checkpoint, save_checkpoint
@@ -326,6 +326,7 @@ def _torch_device(device: str) -> torch.device:
     return torch.device("cuda", torch.cuda.current_device())
 
 
+@flushed_denormals()
 def train(
     config: AgentConfig,
     root: DataRoot,
@@ -348,7 +349,6 @@ def train(
     """
     folder = RunFolder(Path(run_dir))
     check_output_dir(folder.path, what="run folder")
-    flush_denormals()
     dev, rank, world = setup_process(device)
     config, state = open_run(config, folder, resume, force, n_iters)
     trainer = build_trainer(config, root, folder, state, dev, rank, world, accel, tasks_dir)
