@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 from nav_helpers import chain_edges, make_graph
 
@@ -55,3 +58,10 @@ TINY_CONFIG = {
     "save_every": 2,
     "val_max_tasks": 6,
 }
+
+
+def write_tiny_config(folder: Path) -> Path:
+    """``folder/tiny.json``: :data:`TINY_CONFIG` as a config file; returns its path."""
+    path = Path(folder) / "tiny.json"
+    path.write_text(json.dumps(TINY_CONFIG))
+    return path

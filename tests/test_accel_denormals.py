@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -29,16 +28,14 @@ def test_subnormals_flushed_inside_and_restored_after() -> None:
 
 
 def test_training_and_evaluation_run_flushed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from agent_world import TINY_CONFIG, make_tiny_root
+    from agent_world import make_tiny_root, write_tiny_config
 
     from vnla_tools.agent import evaluator
     from vnla_tools.agent.config import load_config
     from vnla_tools.agent.trainer import train
 
     root = make_tiny_root(tmp_path / "root")
-    config_file = tmp_path / "tiny.json"
-    config_file.write_text(json.dumps(TINY_CONFIG))
-    config = load_config(config_file, {"n_iters": 2, "log_every": 1, "save_every": 2})
+    config = load_config(write_tiny_config(tmp_path), {"n_iters": 2, "log_every": 1, "save_every": 2})
     seen: list[float] = []
     train(config, root, tmp_path / "run", progress=False, on_log=lambda row: seen.append(_product()))
     assert seen and all(value == 0.0 for value in seen)

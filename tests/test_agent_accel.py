@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from agent_world import TINY_CONFIG, make_tiny_root
+from agent_world import make_tiny_root, write_tiny_config
 
 from vnla_tools.agent.accel import AccelOptions, CompiledOrEager, DeviceFeatures, compile_decoder, device_features
 from vnla_tools.agent.config import load_config
@@ -20,8 +20,7 @@ from vnla_tools.errors import DataError
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("accel")
     root = make_tiny_root(folder / "world")
-    config_file = folder / "tiny.json"
-    config_file.write_text(json.dumps(TINY_CONFIG))
+    config_file = write_tiny_config(folder)
     return root, load_config(config_file)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 import torch
-from agent_world import TINY_CONFIG, make_tiny_root
+from agent_world import TINY_CONFIG, make_tiny_root, write_tiny_config
 
 from vnla_tools.agent.checkpoint import load_checkpoint
 from vnla_tools.agent.config import load_config
@@ -30,8 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("agent")
     root = make_tiny_root(folder / "world")
-    config_file = folder / "tiny.json"
-    config_file.write_text(json.dumps(TINY_CONFIG))
+    config_file = write_tiny_config(folder)
     return root, config_file
 
 

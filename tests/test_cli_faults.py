@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from agent_world import TINY_CONFIG, make_tiny_root
+from agent_world import TINY_CONFIG, make_tiny_root, write_tiny_config
 
 import cli
 from vnla_tools.agent.checkpoint import load_checkpoint
@@ -30,8 +30,7 @@ def tiny(tmp_path_factory):
     """(data root, tiny config file): the 4-house agent world with small AskNav files."""
     folder = tmp_path_factory.mktemp("faults")
     root = make_tiny_root(folder / "world")
-    config_file = folder / "tiny.json"
-    config_file.write_text(json.dumps(TINY_CONFIG))
+    config_file = write_tiny_config(folder)
     return root.path, config_file
 
 

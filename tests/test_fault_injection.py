@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from agent_world import TINY_CONFIG, make_tiny_root
+from agent_world import make_tiny_root, write_tiny_config
 
 from vnla_tools.agent.checkpoint import load_checkpoint
 
@@ -24,8 +24,7 @@ KILL_SEEDS = (1, 2)
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("inject")
     root = make_tiny_root(folder / "world")
-    config_file = folder / "tiny.json"
-    config_file.write_text(json.dumps(TINY_CONFIG))
+    config_file = write_tiny_config(folder)
     return root.path, config_file
 
 

@@ -62,10 +62,18 @@ def _pct(value: float) -> str:
     return f"{100 * value:.2f} %"
 
 
+def _values(first: Result | None, second: Result | None, key: str, second_key: str = "") -> tuple[float, float] | None:
+    """(``first``'s ``key``, ``second``'s ``second_key`` or ``key``), or None where either is missing."""
+    a = None if first is None else first.get(key)
+    b = None if second is None else second.get(second_key or key)
+    return None if a is None or b is None else (a, b)
+
+
 def _ratio(top: Result | None, bottom: Result | None, key: str, at_least: float) -> Cell | None:
-    if top is None or bottom is None or top.get(key) is None or bottom.get(key) is None:
+    pair = _values(top, bottom, key)
+    if pair is None:
         return None
-    a, b = top.get(key) or 0.0, bottom.get(key) or 0.0
+    a, b = pair
     ratio = a / b if b > 0 else math.inf if a > 0 else 0.0
     shown = "∞" if math.isinf(ratio) else f"{ratio:.2f}×"
     return f"{shown} ({_pct(a)} vs {_pct(b)})", ratio >= at_least
@@ -80,25 +88,28 @@ def _at_least(result: Result | None, key: str, threshold: float, strict: bool = 
 
 
 def _above(result: Result | None, reference: Result | None, key: str) -> Cell | None:
-    if result is None or reference is None or result.get(key) is None or reference.get(key) is None:
+    pair = _values(result, reference, key)
+    if pair is None:
         return None
-    a, b = result.get(key) or 0.0, reference.get(key) or 0.0
+    a, b = pair
     return f"{_pct(a)} vs {_pct(b)}", a > b
 
 
 def within_noise(result: Result | None, reference: Result | None, key: str = "success_rate") -> Cell | None:
     """``result`` is no worse than ``reference`` beyond 1.95 binomial standard errors of their difference."""
-    if result is None or reference is None or result.get(key) is None or reference.get(key) is None:
+    pair = _values(result, reference, key)
+    if result is None or reference is None or pair is None:
         return None
-    a, b = result.get(key) or 0.0, reference.get(key) or 0.0
+    a, b = pair
     noise = NOISE_Z * math.sqrt(a * (1 - a) / max(result.tasks, 1) + b * (1 - b) / max(reference.tasks, 1))
     return f"{100 * (a - b):+.2f} points (noise ±{100 * noise:.2f})", a - b >= -noise
 
 
 def _stops(result: Result | None) -> Cell | None:
-    if result is None or result.get("steps") is None or result.get("time_budget") is None:
+    pair = _values(result, result, "steps", "time_budget")
+    if pair is None:
         return None
-    steps, budget = result.get("steps") or 0.0, result.get("time_budget") or 0.0
+    steps, budget = pair
     return f"{steps:.2f} of {budget:.2f}", steps < budget
 
 
@@ -166,13 +177,11 @@ def demo_targets(runs: str | Path) -> Table:
     seen, unseen = (find(LEARNED, s) for s in SPLITS)
     low, high = UNSEEN_OVER_SEEN
     ratio: list[Cell | None] = [None, None]
-    if seen is not None and unseen is not None and seen.get("success_rate") and unseen.get("success_rate") is not None:
-        value = (unseen.get("success_rate") or 0.0) / (seen.get("success_rate") or 1.0)
+    pair = _values(unseen, seen, "success_rate")
+    if pair is not None and pair[1] > 0:
+        value = pair[0] / pair[1]
         met = low <= value <= high
-        ratio = [
-            (_pct(seen.get("success_rate") or 0.0), met),
-            (f"{_pct(unseen.get('success_rate') or 0.0)} = {value:.2f}× seen", met),
-        ]
+        ratio = [(_pct(pair[1]), met), (f"{_pct(pair[0])} = {value:.2f}× seen", met)]
     rows.append(_row("Baseline success: unseen / seen houses", f"{low}–{high} (VNLA: 0.67)", ratio))
     header = ["Target", "Criterion", *(split_title(s) for s in SPLITS), "Met"]
     records = [dict(zip(header, row)) for row in rows]
